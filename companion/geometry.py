@@ -1,0 +1,174 @@
+"""WGS84 <-> runway frame: the one definition of cross-track and heading error.
+
+Used by the simulator and the monitor alike. Conventions (as TinyTaxiNet, DESIGN.md):
+
+- ``along_m``: distance along the centerline from the threshold, positive down the runway.
+- ``cte_m``: signed cross-track error, positive when the aircraft is LEFT of the centerline
+  looking down the runway.
+- ``he_rad``: signed heading error, positive when the nose points left of the runway direction
+  (counter-clockwise seen from above), i.e. ``he = runway_heading - aircraft_heading``, wrapped
+  to (-pi, pi].
+
+Positions go through ECEF and a local East-North-Up tangent plane at the threshold, so the
+conversion is exact on the WGS84 ellipsoid (no flat-earth approximation beyond the tangent
+plane, whose error over a 3 km runway is below a millimetre laterally). All functions accept
+scalars or numpy arrays and broadcast.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+
+_A = 6378137.0  # WGS84 semi-major axis, m
+_F = 1.0 / 298.257223563
+_E2 = _F * (2.0 - _F)
+
+
+def wrap_angle(a_rad: np.ndarray | float) -> np.ndarray | float:
+    """Wrap an angle to [-pi, pi)."""
+    return (np.asarray(a_rad) + math.pi) % (2.0 * math.pi) - math.pi
+
+
+def _geodetic_to_ecef(lat_deg, lon_deg, alt_m):
+    lat = np.radians(lat_deg)
+    lon = np.radians(lon_deg)
+    s, c = np.sin(lat), np.cos(lat)
+    n = _A / np.sqrt(1.0 - _E2 * s * s)
+    x = (n + alt_m) * c * np.cos(lon)
+    y = (n + alt_m) * c * np.sin(lon)
+    z = (n * (1.0 - _E2) + alt_m) * s
+    return x, y, z
+
+
+def _ecef_to_geodetic(x, y, z):
+    # Bowring's method with two refinements: sub-millimetre near the surface.
+    lon = np.arctan2(y, x)
+    p = np.hypot(x, y)
+    lat = np.arctan2(z, p * (1.0 - _E2))
+    for _ in range(3):
+        s = np.sin(lat)
+        n = _A / np.sqrt(1.0 - _E2 * s * s)
+        alt = p / np.cos(lat) - n
+        lat = np.arctan2(z, p * (1.0 - _E2 * n / (n + alt)))
+    s = np.sin(lat)
+    n = _A / np.sqrt(1.0 - _E2 * s * s)
+    alt = p / np.cos(lat) - n
+    return np.degrees(lat), np.degrees(lon), alt
+
+
+@dataclass(frozen=True)
+class Runway:
+    """A runway: threshold position, true heading and size.
+
+    ``heading_rad`` is the true heading of the centerline (clockwise from north) looking from
+    the threshold down the runway.
+    """
+
+    name: str
+    threshold_lat_deg: float
+    threshold_lon_deg: float
+    heading_rad: float
+    length_m: float
+    width_m: float
+    elevation_m: float = 0.0
+
+    @classmethod
+    def from_endpoints(
+        cls,
+        name: str,
+        threshold: tuple[float, float],
+        far_end: tuple[float, float],
+        width_m: float,
+        elevation_m: float = 0.0,
+    ) -> Runway:
+        """Build a runway from threshold and far-end (lat_deg, lon_deg)."""
+        probe = cls(name, threshold[0], threshold[1], 0.0, 1.0, width_m, elevation_m)
+        e, n = probe._enu(far_end[0], far_end[1])
+        return cls(
+            name,
+            threshold[0],
+            threshold[1],
+            float(math.atan2(e, n)) % (2 * math.pi),
+            float(math.hypot(e, n)),
+            width_m,
+            elevation_m,
+        )
+
+    # -- ENU plane at the threshold ---------------------------------------------------------
+    def _enu(self, lat_deg, lon_deg):
+        x, y, z = _geodetic_to_ecef(lat_deg, lon_deg, self.elevation_m)
+        x0, y0, z0 = _geodetic_to_ecef(
+            self.threshold_lat_deg, self.threshold_lon_deg, self.elevation_m
+        )
+        dx, dy, dz = x - x0, y - y0, z - z0
+        lat0 = math.radians(self.threshold_lat_deg)
+        lon0 = math.radians(self.threshold_lon_deg)
+        sl, cl = math.sin(lat0), math.cos(lat0)
+        so, co = math.sin(lon0), math.cos(lon0)
+        e = -so * dx + co * dy
+        n = -sl * co * dx - sl * so * dy + cl * dz
+        return e, n
+
+    def _from_enu(self, e, n):
+        lat0 = math.radians(self.threshold_lat_deg)
+        lon0 = math.radians(self.threshold_lon_deg)
+        sl, cl = math.sin(lat0), math.cos(lat0)
+        so, co = math.sin(lon0), math.cos(lon0)
+        x0, y0, z0 = _geodetic_to_ecef(
+            self.threshold_lat_deg, self.threshold_lon_deg, self.elevation_m
+        )
+        # Points on the tangent plane (u = 0) are lifted to the runway elevation afterwards.
+        dx = -so * e - sl * co * n
+        dy = co * e - sl * so * n
+        dz = cl * n
+        lat, lon, _ = _ecef_to_geodetic(x0 + dx, y0 + dy, z0 + dz)
+        return lat, lon
+
+    # -- runway frame ------------------------------------------------------------------------
+    def to_runway(self, lat_deg, lon_deg):
+        """WGS84 -> (along_m, cte_m). cte > 0 left of the centerline looking down the runway."""
+        e, n = self._enu(lat_deg, lon_deg)
+        s, c = math.sin(self.heading_rad), math.cos(self.heading_rad)
+        along = s * e + c * n
+        cte = -c * e + s * n
+        return along, cte
+
+    def from_runway(self, along_m, cte_m):
+        """(along_m, cte_m) -> WGS84 (lat_deg, lon_deg) on the runway surface.
+
+        The inverse of :meth:`to_runway`, iterated once to absorb the tangent-plane lift.
+        """
+        along_m = np.asarray(along_m, dtype=float)
+        cte_m = np.asarray(cte_m, dtype=float)
+        s, c = math.sin(self.heading_rad), math.cos(self.heading_rad)
+        e = s * along_m - c * cte_m
+        n = c * along_m + s * cte_m
+        lat, lon = self._from_enu(e, n)
+        # One Newton-style correction: the geodetic lift moves the point by micrometres.
+        a2, c2 = self.to_runway(lat, lon)
+        de_a, de_c = along_m - a2, cte_m - c2
+        lat, lon = self._from_enu(e + s * de_a - c * de_c, n + c * de_a + s * de_c)
+        return lat, lon
+
+    def heading_error(self, heading_rad):
+        """Aircraft true heading (clockwise from north) -> he_rad, > 0 nose left."""
+        return wrap_angle(self.heading_rad - np.asarray(heading_rad))
+
+    def heading_from_error(self, he_rad):
+        """Inverse of :meth:`heading_error`: he_rad -> true heading in [0, 2 pi)."""
+        return (self.heading_rad - np.asarray(he_rad)) % (2.0 * math.pi)
+
+
+# The study's runway: Grant County International (KMWH), runway 04.
+KMWH_04 = Runway(
+    name="KMWH 04",
+    threshold_lat_deg=47.196890,
+    threshold_lon_deg=-119.332600,
+    heading_rad=math.radians(53.7),
+    length_m=2982.0,
+    width_m=20.0,
+    elevation_m=360.0,
+)

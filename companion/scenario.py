@@ -1,0 +1,34 @@
+"""The static scenario covariates shared by the simulator, the datasets, the models and the
+monitor's episode tracker (period of day, cloud cover, start cte, start he)."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from enum import IntEnum
+
+
+class PeriodOfDay(IntEnum):
+    """Period of day; the integer value is the categorical code models embed."""
+
+    MORNING = 0
+    AFTERNOON = 1
+    NIGHT = 2
+
+
+class CloudCover(IntEnum):
+    """Cloud cover; the integer value is the categorical code models embed."""
+
+    NONE = 0
+    LOW = 1
+    MODERATE = 2
+    HIGH = 3
+
+
+@dataclass(frozen=True)
+class Scenario:
+    """One taxi run's static description. Angles in radians (SI inside)."""
+
+    period: PeriodOfDay
+    cloud: CloudCover
+    start_cte_m: float
+    start_he_rad: float

@@ -1,0 +1,92 @@
+"""The one forecaster interface shared by all four models, the monitor and replay.
+
+A forecaster maps one window of history to quantiles of the safety metric over the next ``h``
+steps. Windows carry values in the units named by the feature schema (``FeatureSchema``); the
+model artifact stores the schema it was trained with and loading checks it against the caller's.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import NamedTuple, Protocol
+
+import numpy as np
+
+QUANTILES: tuple[float, ...] = (0.005, 0.025, 0.05, 0.5, 0.95, 0.975, 0.995)
+
+
+@dataclass(frozen=True)
+class FeatureSchema:
+    """Names (with units) and order of every model input.
+
+    Default for requirement ``cte``: target ``y_cte_m``; for ``he``: ``y_he_deg``.
+    """
+
+    target: str
+    past_real: tuple[str, ...] = ("cte_est_m", "he_est_deg")
+    static_cat: tuple[str, ...] = ("period", "cloud")
+    static_cat_cardinality: tuple[int, ...] = (3, 4)
+    static_real: tuple[str, ...] = ("start_cte_m", "start_he_deg")
+
+    @classmethod
+    def for_target(cls, target: str) -> FeatureSchema:
+        """``target`` is the requirement name, ``cte`` or ``he``."""
+        names = {"cte": "y_cte_m", "he": "y_he_deg"}
+        if target not in names:
+            raise ValueError(f"target: expected one of {sorted(names)}, found {target!r}")
+        return cls(target=names[target])
+
+
+class Window(NamedTuple):
+    """One forecasting input, unnormalised, in schema units.
+
+    - ``y_past``: shape (k,), the safety metric at t-k+1..t.
+    - ``past_real``: shape (k, len(schema.past_real)), the estimator outputs at the same steps.
+    - ``static_cat``: shape (len(schema.static_cat),), int64 category codes.
+    - ``static_real``: shape (len(schema.static_real),).
+    """
+
+    y_past: np.ndarray
+    past_real: np.ndarray
+    static_cat: np.ndarray
+    static_real: np.ndarray
+
+
+class WindowBatch(NamedTuple):
+    """A batch of windows: the same fields as :class:`Window` with a leading batch axis (B, ...)."""
+
+    y_past: np.ndarray
+    past_real: np.ndarray
+    static_cat: np.ndarray
+    static_real: np.ndarray
+
+
+@dataclass(frozen=True)
+class ForecastSpec:
+    """What a forecaster needs and produces. ``context_length`` k = cm * h steps of ``dt_s``."""
+
+    kind: str
+    target: str
+    horizon: int
+    context_multiplier: int
+    dt_s: float
+    quantiles: tuple[float, ...]
+    schema: FeatureSchema
+
+    @property
+    def context_length(self) -> int:
+        return self.horizon * self.context_multiplier
+
+
+class Forecaster(Protocol):
+    """Anything that forecasts quantiles of the safety metric.
+
+    ``predict`` returns shape (h, Q) in target units, quantiles non-decreasing along Q, ordered
+    as ``spec.quantiles``; ``predict_batch`` returns shape (B, h, Q).
+    """
+
+    spec: ForecastSpec
+
+    def predict(self, window: Window) -> np.ndarray: ...
+
+    def predict_batch(self, batch: WindowBatch) -> np.ndarray: ...
