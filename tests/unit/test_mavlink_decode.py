@@ -1,0 +1,139 @@
+"""Decoder: wire units -> typed SI samples; bad input counted, never raised."""
+
+import math
+
+import pytest
+
+from mavlink_io._mav import encode, mavlink, new_codec
+from mavlink_io.decode import (
+    AngleUnit,
+    Decoder,
+    EstimatorMapping,
+    EstimatorTransport,
+)
+from mavlink_io.errors import MavlinkIOError
+from mavlink_io.samples import EstimatorOutput, PositionFix, VehicleState
+
+AP = new_codec(1, 1)
+
+
+def _wire(msg, codec=AP):
+    """Encode then parse, so the decoder sees what a link would deliver."""
+    raw = encode(codec, msg)
+    parsed = new_codec(0, 0).parse_buffer(raw)
+    assert parsed is not None and len(parsed) == 1
+    return parsed[0]
+
+
+def _hb(
+    codec=AP, mav_type=mavlink.MAV_TYPE_FIXED_WING, autopilot=mavlink.MAV_AUTOPILOT_ARDUPILOTMEGA
+):
+    return _wire(
+        mavlink.MAVLink_heartbeat_message(
+            mav_type, autopilot, mavlink.MAV_MODE_FLAG_SAFETY_ARMED | 1, 10, 4, 3
+        ),
+        codec,
+    )
+
+
+def _gpi(lat, lon, hdg=9000):
+    return mavlink.MAVLink_global_position_int_message(
+        1234, lat, lon, 360500, 500, 150, -250, 0, hdg
+    )
+
+
+def test_global_position_int_is_converted_to_si_units():
+    d = Decoder()
+    (fix,) = d.decode(_wire(_gpi(471968900, -1193326000)), 7)
+    assert isinstance(fix, PositionFix)
+    assert fix.t_ns == 7 and fix.time_boot_ms == 1234
+    assert fix.lat_deg == pytest.approx(47.19689) and fix.lon_deg == pytest.approx(-119.3326)
+    assert fix.alt_m == pytest.approx(360.5)
+    assert (fix.vn_mps, fix.ve_mps) == (pytest.approx(1.5), pytest.approx(-2.5))
+    assert fix.heading_rad == pytest.approx(math.pi / 2)
+
+
+def test_position_without_fix_lat_lon_zero_is_ignored_and_counted():
+    d = Decoder()
+    assert d.decode(_wire(_gpi(0, 0)), 1) == ()
+    assert d.stats.no_fix_positions == 1 and d.stats.samples == 0
+
+
+def test_unknown_heading_65535_becomes_none():
+    d = Decoder()
+    (fix,) = d.decode(_wire(_gpi(471968900, -1193326000, hdg=65535)), 1)
+    assert fix.heading_rad is None
+
+
+def test_autopilot_learnt_from_first_vehicle_heartbeat_and_other_systems_counted():
+    d = Decoder()
+    gcs = new_codec(255, 190)
+    assert d.decode(_hb(gcs, mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID), 1) == ()
+    (state,) = d.decode(_hb(), 2)
+    assert isinstance(state, VehicleState)
+    assert (state.system_id, state.component_id, state.custom_mode) == (1, 1, 10)
+    assert state.armed is True
+    other = new_codec(7, 1)
+    assert d.decode(_hb(other), 3) == ()
+    assert d.decode(_wire(_gpi(471968900, -1193326000), other), 4) == ()
+    s = d.stats
+    assert s.foreign_heartbeats == 2 and s.foreign_messages == 1
+    assert d.autopilot_system == 1
+
+
+def test_named_value_pair_at_same_time_boot_ms_becomes_one_estimator_output():
+    d = Decoder()
+    assert (
+        d.decode(_wire(mavlink.MAVLink_named_value_float_message(500, b"ACT_CTE", 1.25)), 1) == ()
+    )
+    (out,) = d.decode(_wire(mavlink.MAVLink_named_value_float_message(500, b"ACT_HE", 2.0)), 2)
+    assert isinstance(out, EstimatorOutput)
+    assert out.t_ns == 2 and out.cte_m == pytest.approx(1.25)
+    assert out.he_rad == pytest.approx(math.radians(2.0))  # degrees on the wire by default
+
+
+def test_estimator_half_without_partner_is_counted_unpaired():
+    d = Decoder()
+    d.decode(_wire(mavlink.MAVLink_named_value_float_message(500, b"ACT_CTE", 1.0)), 1)
+    d.decode(_wire(mavlink.MAVLink_named_value_float_message(600, b"ACT_CTE", 1.0)), 2)
+    (out,) = d.decode(_wire(mavlink.MAVLink_named_value_float_message(600, b"ACT_HE", 0.0)), 3)
+    assert out.t_ns == 3 and d.stats.estimator_unpaired == 1
+
+
+def test_nan_estimator_value_is_kept_as_nan_and_counted():
+    d = Decoder(EstimatorMapping(he_unit=AngleUnit.RAD))
+    d.decode(_wire(mavlink.MAVLink_named_value_float_message(9, b"ACT_CTE", float("nan"))), 1)
+    (out,) = d.decode(_wire(mavlink.MAVLink_named_value_float_message(9, b"ACT_HE", 0.1)), 2)
+    assert math.isnan(out.cte_m) and out.he_rad == pytest.approx(0.1)
+    assert d.stats.estimator_nan == 1
+
+
+def test_debug_vect_mapping_reads_x_as_cte_and_y_as_he():
+    d = Decoder(EstimatorMapping(transport=EstimatorTransport.DEBUG_VECT, debug_vect_name="TAXI"))
+    msg = _wire(mavlink.MAVLink_debug_vect_message(b"TAXI", 5, -3.0, 10.0, 0.0))
+    (out,) = d.decode(msg, 4)
+    assert out.cte_m == pytest.approx(-3.0) and out.he_rad == pytest.approx(math.radians(10))
+
+
+def test_garbage_and_corrupt_crc_bytes_are_counted_not_raised():
+    d = Decoder()
+    good = encode(AP, _gpi(471968900, -1193326000))
+    bad = bytearray(encode(AP, _gpi(471968900, -1193326000)))
+    bad[-1] ^= 0xFF  # break the checksum
+    samples = d.decode_bytes(b"\x01\x02garbage" + bytes(bad) + good, 1)
+    assert len(samples) == 1
+    s = d.stats
+    assert s.bad_data == 2 and s.crc_errors == 1
+
+
+def test_packet_split_across_reads_is_reassembled():
+    d = Decoder()
+    raw = encode(AP, _gpi(471968900, -1193326000))
+    assert d.decode_bytes(raw[:5], 1) == ()
+    assert len(d.decode_bytes(raw[5:], 2)) == 1
+
+
+@pytest.mark.parametrize("name", ["", "ELEVENCHARS"])
+def test_mapping_rejects_names_that_do_not_fit_the_wire_field(name):
+    with pytest.raises(MavlinkIOError, match="cte_name"):
+        EstimatorMapping(cte_name=name)
