@@ -1,0 +1,227 @@
+"""Monitor configuration: YAML -> frozen typed objects, validated once at start-up.
+
+A bad value raises :class:`companion.errors.ConfigError` naming the key (dotted path), the value
+and what was expected; unknown keys are rejected; nothing is silently fixed. Defaults are the
+paper's setup (thresholds 5 m / 5 deg, q = 0.995, dt 1 s) and the shipped models.
+
+    cfg = load_config("configs/monitor.yaml")   # or default_config()
+    text = to_yaml(cfg)                          # the effective config, written next to outputs
+
+Units: SI inside; keys carry their unit (``_s``, ``_m``, ``_deg``, ``_hz``, ``_ms``).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from enum import Enum
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+from companion.decisions import Requirement
+from companion.errors import ConfigError
+from companion.geometry import KMWH_04, Runway
+from companion.scenario import CloudCover, PeriodOfDay
+
+if TYPE_CHECKING:  # pymavlink is imported only when a mapping is built
+    from mavlink_io.decode import EstimatorMapping
+
+
+class AutopilotProfile(Enum):
+    """Which autopilot the companion sits beside; decides which actions exist."""
+
+    ARDUPILOT_ROVER = "ardupilot-rover"
+    ARDUPILOT_PLANE = "ardupilot-plane"
+    PX4 = "px4"
+    WARN_ONLY = "warn-only"
+
+
+class ActionKind(Enum):
+    """What an escalation asks the autopilot to do (the live app maps it to MAVLink)."""
+
+    HOLD = "hold"  # Rover HOLD mode / PX4 AUTO.LOITER ("Hold")
+    MANUAL = "manual"  # Plane MANUAL: hand back to the pilot
+    DISARM = "disarm"  # MAV_CMD_COMPONENT_ARM_DISARM
+    NONE = "none"  # warn only
+
+
+ALLOWED_ACTIONS: dict[AutopilotProfile, tuple[ActionKind, ...]] = {
+    AutopilotProfile.ARDUPILOT_ROVER: (ActionKind.HOLD, ActionKind.DISARM, ActionKind.NONE),
+    AutopilotProfile.ARDUPILOT_PLANE: (ActionKind.MANUAL, ActionKind.DISARM, ActionKind.NONE),
+    AutopilotProfile.PX4: (ActionKind.HOLD, ActionKind.DISARM, ActionKind.NONE),
+    AutopilotProfile.WARN_ONLY: (ActionKind.NONE,),
+}
+DEFAULT_ACTION: dict[AutopilotProfile, ActionKind] = {
+    AutopilotProfile.ARDUPILOT_ROVER: ActionKind.HOLD,
+    AutopilotProfile.ARDUPILOT_PLANE: ActionKind.MANUAL,
+    AutopilotProfile.PX4: ActionKind.HOLD,
+    AutopilotProfile.WARN_ONLY: ActionKind.NONE,
+}
+
+
+class ControlMode(Enum):
+    """When a control cycle (forecast + decision) runs."""
+
+    ON_ESTIMATOR = "on-estimator"  # on each new EstimatorOutput
+    FIXED_RATE = "fixed-rate"  # at ``rate_hz`` from MonitorCore.poll
+
+
+@dataclass(frozen=True)
+class RequirementConfig:
+    """One requirement: threshold in the requirement's units (m or deg) and its model."""
+
+    requirement: Requirement
+    enabled: bool = True
+    threshold: float = 5.0
+    model: str = ""  # "default:cte" / "default:he" or a path to an artifact
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Alert policy (companion.policy). Cycles count control cycles of one requirement."""
+
+    quantile: float = 0.995
+    debounce_cycles: int = 2  # consecutive predicted cycles before the WARNING
+    hysteresis_cycles: int = 5  # consecutive clear cycles before INFO "clear"
+    cooldown_s: float = 10.0  # min time between two WARNINGs of one requirement
+    escalate: bool = True
+    escalate_after_cycles: int = 10  # WARNING persisting this long -> CRITICAL + action
+    escalate_within_s: float = 1.0  # breach predicted within this time -> CRITICAL at once
+    escalate_on_violation: bool = True  # an actual violation while warned -> CRITICAL
+
+
+@dataclass(frozen=True)
+class ActionConfig:
+    profile: AutopilotProfile = AutopilotProfile.ARDUPILOT_PLANE
+    action: ActionKind = ActionKind.MANUAL
+
+
+@dataclass(frozen=True)
+class ControlConfig:
+    mode: ControlMode = ControlMode.ON_ESTIMATOR
+    rate_hz: float = 10.0  # used in fixed-rate mode
+
+
+@dataclass(frozen=True)
+class HealthConfig:
+    telemetry_timeout_s: float = 1.0  # no PositionFix for this long -> TELEMETRY_STALE
+    estimator_timeout_s: float = 1.0  # no EstimatorOutput for this long -> ESTIMATOR_SILENT
+    forecaster_deadline_ms: float = 20.0  # one requirement's predict() over this -> DEADLINE
+    glitch_window_s: float = 5.0  # GPS_GLITCH shown while a rejection is this recent
+
+
+@dataclass(frozen=True)
+class FusionConfig:
+    gps_sigma_m: float = 0.5  # lateral position noise of one fix
+    gps_vel_sigma_mps: float = 0.2  # lateral velocity noise of one fix
+    heading_sigma_deg: float = 1.0  # heading noise (ATTITUDE yaw / VFR_HUD / GPI hdg)
+    lateral_accel_sigma_mps2: float = 0.5  # process noise (white acceleration)
+    yaw_accel_sigma_degps2: float = 5.0
+    gate_sigma: float = 4.0  # Mahalanobis gate (sigmas) on the innovation
+    max_rejects: int = 5  # consecutive rejections -> reset to the measurement (divergence)
+    coast_s: float = 2.0  # fused state valid this long after the last accepted fix
+    max_cte_sd_m: float = 3.0  # covariance above this -> FUSION_DIVERGED
+
+
+@dataclass(frozen=True)
+class TrackerConfig:
+    start_speed_mps: float = 1.0  # moving on the runway faster than this starts a run
+    stop_speed_mps: float = 0.3
+    stop_hold_s: float = 3.0  # slower than stop_speed this long ends the run
+    lateral_margin_m: float = 5.0  # beyond the runway edge by this much = left the runway
+    longitudinal_margin_m: float = 100.0
+    night_sun_elevation_deg: float = -6.0  # sun below this -> NIGHT (civil twilight)
+
+
+@dataclass(frozen=True)
+class ScenarioConfig:
+    cloud: CloudCover = CloudCover.NONE  # static covariate; the app may override at run time
+    period: PeriodOfDay | None = None  # None: from UTC time and sun elevation
+    period_fallback: PeriodOfDay = PeriodOfDay.AFTERNOON  # while UTC is unknown
+
+
+@dataclass(frozen=True)
+class MavlinkConfig:
+    component_id: int = 191
+    signing_key: Path | None = None
+    estimator: EstimatorMapping | None = None  # None: mavlink_io defaults
+
+
+@dataclass(frozen=True)
+class MonitorConfig:
+    runway: Runway = KMWH_04
+    cte: RequirementConfig = RequirementConfig(Requirement.CTE, model="default:cte")
+    he: RequirementConfig = RequirementConfig(Requirement.HE, model="default:he")
+    policy: PolicyConfig = PolicyConfig()
+    action: ActionConfig = ActionConfig()
+    control: ControlConfig = ControlConfig()
+    health: HealthConfig = HealthConfig()
+    fusion: FusionConfig = FusionConfig()
+    tracker: TrackerConfig = TrackerConfig()
+    scenario: ScenarioConfig = ScenarioConfig()
+    mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    source: str = "<default>"  # where it was loaded from (for messages)
+
+    def requirement(self, r: Requirement) -> RequirementConfig:
+        return self.cte if r is Requirement.CTE else self.he
+
+    @property
+    def enabled_requirements(self) -> tuple[Requirement, ...]:
+        return tuple(r for r in Requirement if self.requirement(r).enabled)
+
+
+def default_config() -> MonitorConfig:
+    """The shipped defaults (KMWH 04, shipped models, paper thresholds, Plane MANUAL)."""
+    return MonitorConfig()
+
+
+def load_config(path: str | Path) -> MonitorConfig:
+    """Read a monitor YAML file; see configs/monitor.yaml for every key."""
+    from companion._config_parse import parse_monitor
+
+    return parse_monitor(_read_yaml(Path(path)), Path(path))
+
+
+def load_runway(path: str | Path) -> Runway:
+    """Read a runway YAML file (configs/runway_kmwh.yaml)."""
+    from companion._config_parse import parse_runway
+
+    return parse_runway(_read_yaml(Path(path)), "runway", Path(path).parent)
+
+
+def config_from_dict(data: dict[str, Any], base_dir: str | Path = ".") -> MonitorConfig:
+    """Build a config from an already-parsed mapping (relative paths against ``base_dir``)."""
+    from companion._config_parse import parse_monitor
+
+    return parse_monitor(data, Path(base_dir) / "<dict>")
+
+
+def to_dict(cfg: MonitorConfig) -> dict[str, Any]:
+    """The effective config as plain YAML types; ``config_from_dict(to_dict(c)) == c``."""
+    from companion._config_parse import dump_monitor
+
+    return dump_monitor(cfg)
+
+
+def to_yaml(cfg: MonitorConfig) -> str:
+    """The effective config as YAML text (write it next to every run's outputs)."""
+    import yaml
+
+    return yaml.safe_dump(to_dict(cfg), sort_keys=False)
+
+
+def _read_yaml(path: Path) -> Any:
+    import yaml
+
+    try:
+        text = path.read_text()
+    except OSError as exc:
+        raise ConfigError(f"config file {str(path)!r}: cannot read ({exc.strerror})") from None
+    try:
+        return yaml.safe_load(text)
+    except yaml.YAMLError as exc:
+        raise ConfigError(f"config file {str(path)!r}: invalid YAML ({exc})") from None
+
+
+def _finite(x: float) -> bool:
+    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)
