@@ -29,6 +29,7 @@ from mavlink_io.samples import (
     SystemTime,
     VehicleState,
 )
+from mavlink_io.wire import Packet
 
 NAMED_VALUE_NAME_MAX = 10  # bytes, NAMED_VALUE_FLOAT.name is char[10]
 
@@ -153,8 +154,10 @@ class Decoder:
     def stats(self) -> DecoderStats:
         return DecoderStats(**self._c)
 
-    def decode(self, msg, t_ns: int) -> tuple[Sample, ...]:
-        """One pymavlink message (as received) -> zero or more samples stamped ``t_ns``."""
+    def decode(self, msg: Packet, t_ns: int) -> tuple[Sample, ...]:
+        """One received Packet (or the pymavlink message inside one) -> samples at ``t_ns``."""
+        if isinstance(msg, Packet):
+            msg = msg._py
         c = self._c
         c["messages"] += 1
         mid = msg.get_msgId()
