@@ -1,0 +1,164 @@
+"""Alert policy of one requirement: forecasts in, alerts and action requests out.
+
+A violation is predicted when the maximum over the horizon of the q-quantile is >= 0 (the
+Forecast says so). Then, per requirement:
+
+- debounce: ``debounce_cycles`` consecutive predicted cycles before the WARNING (one noisy
+  forecast is not an alarm);
+- WARNING text says what, when and how sure: ``"CTE breach in 2s q99.5 +0.8m"``;
+- escalation to CRITICAL with an ActionRequest when the prediction persists
+  ``escalate_after_cycles`` after the warning, when the breach is predicted within
+  ``escalate_within_s``, or when the requirement is actually violated while warned; once per
+  warning (the action is not re-requested every cycle);
+- hysteresis: INFO "clear" only after ``hysteresis_cycles`` consecutive non-predicted cycles;
+- cooldown: at most one WARNING per ``cooldown_s`` (a suppressed warning also suppresses its
+  "clear", so the operator never sees an unpaired message). CRITICAL is never suppressed.
+
+Cycles without a forecast (no run, warming up, unhealthy) neither confirm nor clear a warning;
+they reset the debounce count. The end of a taxi run clears an active warning with an INFO.
+"""
+
+from __future__ import annotations
+
+from companion.config import PolicyConfig
+from companion.decisions import (
+    ActionRequest,
+    Alert,
+    AlertKind,
+    Forecast,
+    Metric,
+    NoForecastReason,
+    PolicyState,
+    Requirement,
+    RequirementDecision,
+    Severity,
+)
+
+
+def _q_label(q: float) -> str:
+    return f"q{q * 100:g}"
+
+
+def _when(ttb: float | None) -> str:
+    return "now" if ttb is None else f"in {ttb:g}s"
+
+
+def warning_text(req: Requirement, f: Forecast) -> str:
+    """E.g. ``"CTE breach in 2s q99.5 +0.8m"`` (what, when, how sure)."""
+    return f"{req.label} breach {_when(f.time_to_breach_s)} {_q_label(f.q)} {f.tail_max:+.1f}{req.units}"
+
+
+class RequirementPolicy:
+    """The state machine of one requirement (module docstring). ``act``: whether escalation
+    comes with an ActionRequest (False for warn-only profiles)."""
+
+    def __init__(self, requirement: Requirement, cfg: PolicyConfig, act: bool) -> None:
+        self.req = requirement
+        self.cfg = cfg
+        self.act = act and cfg.escalate
+        self._cooldown_ns = int(cfg.cooldown_s * 1e9)
+        self.state = PolicyState.NOMINAL
+        self.predicted_cycles = 0
+        self.clear_cycles = 0
+        self.warned_cycles = 0
+        self.last_warning_ns: int | None = None
+        self.suppressed = 0  # warnings swallowed by the cooldown
+        self._announced = False  # the current WARNING/CRITICAL was sent to the operator
+
+    def step(
+        self, t_ns: int, forecast: Forecast | None, metric: Metric, reason: NoForecastReason | None
+    ) -> tuple[RequirementDecision, tuple[Alert, ...], tuple[ActionRequest, ...]]:
+        """One cycle. ``forecast`` None: no forecast this cycle, for ``reason``."""
+        alerts: tuple[Alert, ...] = ()
+        actions: tuple[ActionRequest, ...] = ()
+        if forecast is None:
+            self.predicted_cycles = 0
+        elif forecast.predicted_violation:
+            self.predicted_cycles += 1
+            self.clear_cycles = 0
+            if self.state is PolicyState.NOMINAL:
+                if self.predicted_cycles >= self.cfg.debounce_cycles:
+                    alerts, actions = self._warn(t_ns, forecast, metric)
+            else:
+                self.warned_cycles += 1
+                if self.state is PolicyState.WARNING:
+                    why = self._escalation_reason(forecast, metric)
+                    if why:
+                        alerts, actions = self._escalate(t_ns, forecast, why)
+        else:
+            self.predicted_cycles = 0
+            if self.state is not PolicyState.NOMINAL:
+                self.clear_cycles += 1
+                if self.clear_cycles >= self.cfg.hysteresis_cycles:
+                    alerts = self._clear(
+                        t_ns,
+                        f"{self.req.label} clear {_q_label(forecast.q)} {forecast.tail_max:+.1f}{self.req.units}",
+                    )
+        state = self.state
+        if forecast is None and state is PolicyState.NOMINAL:
+            state = PolicyState.IDLE
+        decision = RequirementDecision(
+            self.req, state, self.predicted_cycles, self.clear_cycles, reason
+        )
+        return decision, alerts, actions
+
+    def end_episode(self, t_ns: int) -> tuple[Alert, ...]:
+        """The taxi run ended: clear an active warning (INFO) and reset the counters."""
+        self.predicted_cycles = 0
+        if self.state is PolicyState.NOMINAL:
+            return ()
+        return self._clear(t_ns, f"{self.req.label} clear: run ended")
+
+    # -- transitions ------------------------------------------------------------------------------
+    def _escalation_reason(self, f: Forecast, m: Metric) -> str | None:
+        c = self.cfg
+        if not c.escalate:
+            return None
+        if c.escalate_on_violation and m.y >= 0.0:
+            return "violated"
+        if f.time_to_breach_s is not None and f.time_to_breach_s <= c.escalate_within_s:
+            return "imminent"
+        if self.warned_cycles >= c.escalate_after_cycles:
+            return "persists"
+        return None
+
+    def _warn(self, t_ns: int, f: Forecast, m: Metric):
+        self.state = PolicyState.WARNING
+        self.warned_cycles = 0
+        self.clear_cycles = 0
+        why = self._escalation_reason(f, m)
+        if why:  # imminent already: one CRITICAL instead of a WARNING then a CRITICAL
+            return self._escalate(t_ns, f, why)
+        if self.last_warning_ns is not None and t_ns - self.last_warning_ns < self._cooldown_ns:
+            self.suppressed += 1
+            self._announced = False
+            return (), ()
+        self.last_warning_ns = t_ns
+        self._announced = True
+        alert = Alert(
+            t_ns,
+            Severity.WARNING,
+            self.req,
+            warning_text(self.req, f),
+            AlertKind.PREDICTED_VIOLATION,
+        )
+        return (alert,), ()
+
+    def _escalate(self, t_ns: int, f: Forecast, why: str):
+        self.state = PolicyState.CRITICAL
+        self._announced = True
+        self.last_warning_ns = t_ns
+        text = f"{self.req.label} CRIT {_when(f.time_to_breach_s)} {_q_label(f.q)} {f.tail_max:+.1f}{self.req.units} {why}"
+        alert = Alert(t_ns, Severity.CRITICAL, self.req, text, AlertKind.ESCALATION)
+        actions = (ActionRequest(t_ns, self.req, f"{why}: {text}"),) if self.act else ()
+        return (alert,), actions
+
+    def _clear(self, t_ns: int, text: str) -> tuple[Alert, ...]:
+        announced = self._announced
+        self.state = PolicyState.NOMINAL
+        self.clear_cycles = 0
+        self.warned_cycles = 0
+        self._announced = False
+        if not announced:
+            return ()
+        return (Alert(t_ns, Severity.INFO, self.req, text, AlertKind.CLEAR),)

@@ -1,0 +1,144 @@
+"""Window builder: the control-rate history of one taxi run, resampled to a model's time step.
+
+The core pushes one row per control cycle (time, both safety metrics, both estimator outputs)
+into a fixed-size ring buffer; :meth:`History.window` samples it at ``t, t-dt, ..,
+t-(k-1)dt`` by linear interpolation, so the newest point of every window is the current cycle
+(no up-to-``dt`` lag from waiting for a grid tick). Rows closer than ``dt/20`` to the previous
+one overwrite it, which bounds the buffer however fast the estimator publishes; a gap longer
+than ``2 dt`` (a dropout) restarts the history, since interpolating across it would feed the
+model a made-up series.
+
+Memory is allocated once: the buffer is stored twice over (``[i]`` and ``[i + cap]``) so the
+newest ``n`` rows are always one contiguous slice, with no per-cycle concatenation.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from models.api import Window
+
+# Row layout of the history buffer.
+COL_Y_CTE = 0  # |cte| - thr, m
+COL_Y_HE = 1  # |he| - thr, deg
+COL_CTE_EST = 2  # estimator cte, m
+COL_HE_EST = 3  # estimator he, deg
+_NCOL = 4
+
+# Model input names (models.api.FeatureSchema) -> history column.
+PAST_REAL_COLUMNS: dict[str, int] = {"cte_est_m": COL_CTE_EST, "he_est_deg": COL_HE_EST}
+TARGET_COLUMNS: dict[str, int] = {"y_cte_m": COL_Y_CTE, "y_he_deg": COL_Y_HE}
+STATIC_CAT_NAMES = ("period", "cloud")
+STATIC_REAL_NAMES = ("start_cte_m", "start_he_deg")
+
+_SUBSTEPS = 20  # rows per model step kept at most
+_TOL = 1e-6  # s, slack when checking that the history spans the window
+
+
+class History:
+    """Ring buffer of per-cycle rows covering at least ``span_s`` seconds.
+
+    ``dt_s`` is the smallest model time step served; times are stored as float seconds since
+    the history (re)started, exact to well below a microsecond over a taxi run.
+    """
+
+    def __init__(self, span_s: float, dt_s: float) -> None:
+        if not (span_s > 0 and dt_s > 0):
+            raise ValueError(f"History: expected span_s, dt_s > 0, found {span_s}, {dt_s}")
+        self.min_spacing_s = dt_s / _SUBSTEPS
+        self.max_gap_s = 2.0 * dt_s
+        self.cap = int(math.ceil(span_s / self.min_spacing_s)) + 4
+        self._t = np.zeros(2 * self.cap)
+        self._v = np.zeros((_NCOL, 2 * self.cap))
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget everything (new taxi run, or a gap)."""
+        self._t0_ns: int | None = None
+        self._n = 0
+        self._w = 0
+        self.restarts = getattr(self, "restarts", -1) + 1
+
+    @property
+    def span_s(self) -> float:
+        """Seconds between the oldest and the newest row (0 when fewer than two)."""
+        if self._n < 2:
+            return 0.0
+        last = (self._w - 1) % self.cap
+        first = (self._w - self._n) % self.cap
+        return float(self._t[last] - self._t[first])
+
+    def push(
+        self, t_ns: int, y_cte: float, y_he: float, cte_est_m: float, he_est_deg: float
+    ) -> None:
+        """Append one row at ``t_ns`` (non-decreasing). Non-finite rows are skipped."""
+        if not (
+            math.isfinite(y_cte)
+            and math.isfinite(y_he)
+            and math.isfinite(cte_est_m)
+            and math.isfinite(he_est_deg)
+        ):
+            return
+        if self._t0_ns is None:
+            self._t0_ns = t_ns
+        t = (t_ns - self._t0_ns) * 1e-9
+        cap = self.cap
+        if self._n:
+            last = (self._w - 1) % cap
+            dt = t - self._t[last]
+            if dt < 0.0:
+                return
+            if dt > self.max_gap_s:
+                self.reset()
+                self.push(t_ns, y_cte, y_he, cte_est_m, he_est_deg)
+                return
+            if dt < self.min_spacing_s and self._n >= 2:
+                # Too close to the previous row: replace it rather than grow.
+                self._write(last, t, y_cte, y_he, cte_est_m, he_est_deg)
+                return
+        self._write(self._w, t, y_cte, y_he, cte_est_m, he_est_deg)
+        self._w = (self._w + 1) % cap
+        self._n = min(self._n + 1, cap)
+
+    def _write(self, i: int, t: float, a: float, b: float, c: float, d: float) -> None:
+        j = i + self.cap
+        self._t[i] = self._t[j] = t
+        v = self._v
+        v[0, i] = v[0, j] = a
+        v[1, i] = v[1, j] = b
+        v[2, i] = v[2, j] = c
+        v[3, i] = v[3, j] = d
+
+    def window(
+        self,
+        t_ns: int,
+        k: int,
+        dt_s: float,
+        target_col: int,
+        past_cols: tuple[int, ...],
+        static_cat: np.ndarray,
+        static_real: np.ndarray,
+    ) -> Window | None:
+        """The model window ending at ``t_ns`` (normally the newest row), or None when the
+        history does not reach back ``(k-1) dt`` or ``t_ns`` lies after the newest row.
+
+        Shapes: y_past (k,), past_real (k, len(past_cols)); the static arrays are passed through
+        (the caller owns them and must not mutate them while the window is in use).
+        """
+        n = self._n
+        if n == 0 or self._t0_ns is None:
+            return None
+        start = (self._w - n) % self.cap
+        ts = self._t[start : start + n]
+        t = (t_ns - self._t0_ns) * 1e-9
+        if t > ts[-1] + _TOL or t - (k - 1) * dt_s < ts[0] - _TOL:
+            return None
+        grid = t - dt_s * np.arange(k - 1, -1, -1, dtype=np.float64)
+        vals = self._v[:, start : start + n]
+        y = np.interp(grid, ts, vals[target_col])
+        past = np.empty((k, len(past_cols)))
+        for j, c in enumerate(past_cols):
+            past[:, j] = np.interp(grid, ts, vals[c])
+        return Window(y, past, static_cat, static_real)

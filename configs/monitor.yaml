@@ -1,0 +1,75 @@
+# Companion monitor settings (companion/config.py). Every key is optional except where noted;
+# the values below are the defaults. Unknown keys and bad values are rejected at start-up.
+version: 1
+
+# A runway file (relative to this file) or an inline mapping with the same keys.
+runway: runway_kmwh.yaml
+
+requirements:
+  cte:
+    enabled: true
+    threshold_m: 5.0          # violation when |cte| >= 5 m
+    model: "default:cte"      # the shipped model, or a path to a model artifact
+  he:
+    enabled: true
+    threshold_deg: 5.0        # violation when |he| >= 5 deg
+    model: "default:he"
+
+policy:
+  quantile: 0.995             # decision quantile: alarm when its max over the horizon >= 0
+  debounce_cycles: 2          # consecutive predicted cycles before the WARNING
+  hysteresis_cycles: 5        # consecutive clear cycles before INFO "clear"
+  cooldown_s: 10.0            # at most one WARNING per requirement in this time
+  escalate: true              # escalate to CRITICAL + the action below
+  escalate_after_cycles: 15   # ... when the prediction persists this many cycles
+  escalate_within_s: 1.0      # ... or at once when the breach is predicted this soon
+  escalate_on_violation: true # ... or when a violation is actually happening while warned
+
+action:
+  profile: ardupilot-plane    # ardupilot-rover | ardupilot-plane | px4 | warn-only
+  action: manual              # rover/px4: hold | disarm | none; plane: manual | disarm | none
+
+control:
+  mode: on-estimator          # on-estimator | fixed-rate
+  rate_hz: 10.0               # fixed-rate cycle rate
+
+health:
+  telemetry_timeout_s: 1.0    # no GLOBAL_POSITION_INT this long -> telemetry stale
+  estimator_timeout_s: 1.0    # no estimator output this long -> estimator silent
+  forecaster_deadline_ms: 20.0
+  glitch_window_s: 5.0
+
+fusion:
+  gps_sigma_m: 0.5
+  gps_vel_sigma_mps: 0.2
+  heading_sigma_deg: 1.0
+  lateral_accel_sigma_mps2: 0.5
+  yaw_accel_sigma_degps2: 5.0
+  gate_sigma: 4.0             # Mahalanobis gate: fixes further than this are rejected
+  max_rejects: 5              # consecutive rejections -> filter reset (fusion diverged)
+  coast_s: 2.0                # fused state usable this long without an accepted fix
+  max_cte_sd_m: 3.0
+
+tracker:
+  start_speed_mps: 1.0
+  stop_speed_mps: 0.3
+  stop_hold_s: 3.0
+  lateral_margin_m: 5.0
+  longitudinal_margin_m: 100.0
+  night_sun_elevation_deg: -6.0
+
+scenario:
+  cloud: none                 # none | low | moderate | high (static model covariate)
+  period: auto                # auto (from UTC and sun elevation) | morning | afternoon | night
+  period_fallback: afternoon  # used while no SYSTEM_TIME has been received
+
+mavlink:
+  component_id: 191           # 191-194 (MAV_COMP_ID_ONBOARD_COMPUTER..4)
+  signing_key: null           # path to a 32-byte key file for MAVLink 2 signing
+  estimator:
+    transport: named_value_float   # named_value_float | debug_vect
+    cte_name: ACT_CTE
+    he_name: ACT_HE
+    debug_vect_name: ACT
+    he_unit: deg              # deg | rad (unit of he on the wire)
+    source_system: null

@@ -1,0 +1,213 @@
+"""MonitorCore end to end on synthetic taxi runs with a fake forecaster (pure, no sockets)."""
+
+from __future__ import annotations
+
+import dataclasses
+import io
+import json
+
+import pytest
+from core_synth import FakeForecaster, taxi_run, violation_time_s
+
+from companion.config import ActionConfig, ActionKind, AutopilotProfile, default_config
+from companion.core import MonitorCore
+from companion.cyclelog import CycleLogWriter, read_cycle_log
+from companion.decisions import (
+    AlertKind,
+    CycleTrigger,
+    NoForecastReason,
+    PolicyState,
+    Requirement,
+    Severity,
+)
+from companion.scenario import PeriodOfDay
+
+
+def _core(cfg=None, **kw):
+    cfg = cfg or default_config()
+    fc = {Requirement.CTE: FakeForecaster("cte"), Requirement.HE: FakeForecaster("he")}
+    return MonitorCore(cfg, fc, clock_ns=kw.get("clock_ns", lambda: 0))
+
+
+def _run(core, samples):
+    results = []
+    for s in samples:
+        r = core.feed(s)
+        if r is not None:
+            results.append(r)
+    return results
+
+
+def _alerts(results, kind=None):
+    return [a for r in results for a in r.alerts if kind is None or a.kind is kind]
+
+
+def test_warning_precedes_violation_by_at_least_one_second():
+    results = _run(_core(), taxi_run())
+    warnings = [a for a in _alerts(results) if a.severity <= Severity.WARNING and a.requirement]
+    assert warnings, "a drifting run must be warned about"
+    first = warnings[0]
+    assert first.requirement is Requirement.CTE
+    lead_s = violation_time_s() - first.t_ns / 1e9
+    assert lead_s >= 1.0
+    assert first.text.startswith("CTE breach in ") and "q99.5" in first.text
+    assert len(first.text) <= 50
+
+
+def test_escalation_requests_the_action_once_before_the_violation():
+    results = _run(_core(), taxi_run())
+    actions = [a for r in results for a in r.actions]
+    assert len(actions) == 1
+    assert actions[0].t_ns / 1e9 < violation_time_s()
+    crit = _alerts(results, AlertKind.ESCALATION)
+    assert len(crit) == 1 and crit[0].severity is Severity.CRITICAL
+
+
+def test_warn_only_profile_escalates_without_action():
+    cfg = dataclasses.replace(
+        default_config(), action=ActionConfig(AutopilotProfile.WARN_ONLY, ActionKind.NONE)
+    )
+    results = _run(_core(cfg), taxi_run())
+    assert _alerts(results, AlertKind.ESCALATION)
+    assert not [a for r in results for a in r.actions]
+
+
+def test_nominal_run_raises_no_warning():
+    results = _run(_core(), taxi_run(drift_start_s=None, duration_s=60.0))
+    assert not [a for a in _alerts(results) if a.severity <= Severity.WARNING]
+    assert not [a for r in results for a in r.actions]
+    # It did forecast: the absence of warnings is not the absence of forecasts.
+    assert sum(len(r.forecasts) for r in results) > 400
+
+
+def test_two_runs_on_the_same_inputs_give_identical_logs():
+    logs = []
+    for _ in range(2):
+        buf = io.StringIO()
+        w = CycleLogWriter(buf, include_timing=False)
+        for r in _run(_core(), taxi_run()):
+            w.write(r)
+        logs.append(buf.getvalue())
+    assert logs[0] == logs[1]
+    assert logs[0].count("\n") == 400
+
+
+def test_cycle_log_lines_parse_and_carry_inputs_forecast_and_decision():
+    buf = io.StringIO()
+    w = CycleLogWriter(buf)
+    for r in _run(_core(), taxi_run()):
+        w.write(r)
+    rows = list(read_cycle_log(io.StringIO(buf.getvalue())))
+    last = rows[-1]
+    assert set(last) >= {"fused", "metrics", "forecasts", "decisions", "alerts", "health"}
+    assert len(last["forecasts"]["cte"]["quantiles"]) == 3
+    assert last["decisions"]["cte"]["state"] == "critical"
+    assert "latency_ms" in last["forecasts"]["cte"]
+    json.dumps(rows)  # plain types only
+
+
+def test_no_forecast_before_context_is_filled():
+    results = _run(_core(), taxi_run(duration_s=12.0, drift_start_s=None))
+    # Context k = 9 steps of 1 s: the first window needs 8 s of history in the run.
+    early = [r for r in results if r.t_ns < 7.9e9]
+    assert all(
+        r.decision(Requirement.CTE).no_forecast is NoForecastReason.WARMING_UP for r in early[1:]
+    )
+    assert results[-1].forecast(Requirement.CTE) is not None
+    assert results[-1].forecast(Requirement.CTE).quantiles.shape == (3, 7)
+
+
+def test_window_holds_estimator_outputs_in_degrees_and_static_covariates():
+    core = _core()
+    _run(core, taxi_run(duration_s=12.0, drift_start_s=None))
+    he_fc = core._slots[1].forecaster
+    w = he_fc.windows[-1]
+    assert w.y_past.shape == (9,) and w.past_real.shape == (9, 2)
+    assert w.y_past == pytest.approx([-5.0] * 9, abs=0.05)  # he 0 deg: y = -5 deg
+    assert list(w.static_cat) == [int(PeriodOfDay.MORNING), 0]
+
+
+def test_gps_dropout_stops_forecasts_and_reports_stale_telemetry():
+    core = _core()
+    results = _run(core, taxi_run(drift_start_s=None, dropout=(15.0, 20.0)))
+    mid = [r for r in results if 18.0e9 < r.t_ns < 19.9e9]
+    assert mid and all(r.forecast(Requirement.CTE) is None for r in mid)
+    assert all(r.decision(Requirement.CTE).no_forecast is NoForecastReason.NO_POSITION for r in mid)
+    health = _alerts(results, AlertKind.HEALTH)
+    assert any(a.text == "HEALTH telemetry stale" for a in health)
+    assert any(a.text == "HEALTH ok: telemetry stale" for a in health)
+
+
+def test_estimator_silence_is_reported_by_poll():
+    core = _core()
+    samples = taxi_run(drift_start_s=None, duration_s=20.0, estimator_silent=(10.0, 20.0))
+    results = _run(core, samples)
+    polled = core.poll(int(21e9))
+    assert polled is not None and polled.trigger is CycleTrigger.HEALTH
+    texts = [a.text for a in polled.alerts]
+    assert "HEALTH estimator silent" in texts
+    assert polled.health.state.value == "blind"
+    assert core.poll(int(21.1e9)) is None  # no repeat while nothing changes
+    assert results  # the run before the silence produced cycles
+
+
+def test_nan_estimates_are_counted_and_dropped():
+    core = _core()
+    results = _run(core, taxi_run(drift_start_s=None, duration_s=15.0, nan_estimates_at_s=(11.0,)))
+    assert results[-1].health.estimator_invalid == 1
+    assert any(a.text == "HEALTH estimator output invalid" for a in _alerts(results))
+
+
+def test_forecaster_over_deadline_is_reported_via_injected_clock():
+    ticks = iter(range(0, 10**12, 30_000_000))  # every reading 30 ms later: each call "takes" 30 ms
+    core = _core(clock_ns=lambda: next(ticks))
+    results = _run(core, taxi_run(drift_start_s=None, duration_s=12.0))
+    assert results[-1].health.deadline_misses > 0
+    assert any(a.text == "HEALTH forecaster over deadline" for a in _alerts(results))
+
+
+def test_schema_mismatch_disables_requirement_and_alerts():
+    fc = {Requirement.CTE: FakeForecaster("he"), Requirement.HE: FakeForecaster("he")}
+    core = MonitorCore(default_config(), fc, clock_ns=lambda: 0)
+    results = _run(core, taxi_run(duration_s=12.0, drift_start_s=None))
+    assert results[-1].decision(Requirement.CTE).no_forecast is NoForecastReason.DISABLED
+    assert results[-1].forecast(Requirement.HE) is not None
+    assert "schema_mismatch" in [i.value for i in results[-1].health.issues]
+    assert any("schema mismatch CTE" in a.text for a in _alerts(results))
+
+
+def test_fixed_rate_mode_cycles_on_poll_only():
+    cfg = default_config()
+    cfg = dataclasses.replace(
+        cfg, control=dataclasses.replace(cfg.control, mode=cfg.control.mode.FIXED_RATE, rate_hz=5.0)
+    )
+    core = _core(cfg)
+    results = []
+    for s in taxi_run(drift_start_s=None, duration_s=4.0):
+        assert core.feed(s) is None
+        r = core.poll(s.t_ns)
+        if r is not None:
+            results.append(r)
+    timer = [r for r in results if r.trigger is CycleTrigger.TIMER]
+    assert 19 <= len(timer) <= 21  # 4 s at 5 Hz
+
+
+def test_run_end_clears_an_active_warning():
+    core = _core()
+    results = _run(core, taxi_run())
+    assert results[-1].decision(Requirement.CTE).state is PolicyState.CRITICAL
+    # The vehicle stops (e.g. HOLD): the run ends after stop_hold_s and the warning is cleared.
+    from core_synth import KMWH_04
+
+    from mavlink_io.samples import EstimatorOutput, PositionFix
+
+    t0 = results[-1].t_ns
+    lat, lon = KMWH_04.from_runway(300.0, 9.0)
+    end = []
+    for i in range(1, 60):
+        t = t0 + i * 100_000_000
+        core.feed(PositionFix(t, float(lat), float(lon), 360.0, 0.0, 0.0, None, 0))
+        r = core.feed(EstimatorOutput(t + 1, 9.0, 0.0))
+        end.append(r)
+    texts = [a.text for r in end for a in r.alerts]
+    assert "CTE clear: run ended" in texts and "Taxi run 0 ended" in texts
