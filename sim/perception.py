@@ -37,9 +37,9 @@ import numpy as np
 
 # Channels of the per-step noise block (see NoiseSource).
 N_NORMAL = 4  # slow OU (2), fast OU (2)
-N_UNIFORM = (
-    8  # lock on, lock off, lock side, lock size, lock ramp, burst on, burst size/sign, burst end
-)
+# lock on, lock off, lock side, lock size, lock ramp, burst on, burst size/sign, burst end
+N_UNIFORM = 8
+N_STATIC = 4  # per-episode constants: taxi distance jitter, 3 spare
 
 
 @dataclass(frozen=True)
@@ -109,7 +109,7 @@ def hazards(
 class NoiseSource:
     """Per-vehicle random streams, drawn in blocks of ``block`` steps.
 
-    ``next()`` returns ``(normal (N, N_NORMAL), uniform (N, N_UNIFORM))`` for one step. Vehicle i
+    ``static_uniform`` (N, N_STATIC) holds per-episode uniforms drawn first. ``next()`` returns ``(normal (N, N_NORMAL), uniform (N, N_UNIFORM))`` for one step. Vehicle i
     draws from ``Generator(PCG64(SeedSequence(seed, spawn_key=(index_i,))))`` only.
     """
 
@@ -118,6 +118,8 @@ class NoiseSource:
             np.random.Generator(np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(int(i),))))
             for i in np.asarray(indices).ravel()
         ]
+        # Per-episode constants first (N_STATIC uniforms), then the per-step blocks.
+        self.static_uniform = np.stack([rng.random(N_STATIC) for rng in self._rngs])
         self._block = block
         self._k = block
         self._z = np.empty((len(self._rngs), block, N_NORMAL))

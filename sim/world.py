@@ -19,7 +19,8 @@ API
 State after any ``step()`` (all arrays shape (N,), SI units, signs of companion/geometry.py):
     ``t_s`` (float, shared clock), ``step_count`` (int),
     ``along_m``, ``cte_m``, ``he_rad``, ``speed_mps``, ``steer_rad`` (> 0 left),
-    ``distance_m`` (covered since start), ``heading_rad`` (true, clockwise from north),
+    ``distance_m`` (covered since start), ``taxi_distance_m`` (this episode's goal, along the
+    runway: ``config.taxi_distance_m`` with a per-episode jitter), ``heading_rad`` (true, clockwise from north),
     ``lat_lon()`` -> (lat_deg, lon_deg) arrays via ``runway.from_runway``,
     ``cte_est_m``, ``he_est_rad``: the latest estimator output,
     ``n_estimates`` (int count of outputs so far), ``new_estimate`` (bool: produced by the
@@ -63,6 +64,7 @@ class WorldConfig:
     start_speed_mps: float = 5.0
     start_along_m: float = 200.0
     taxi_distance_m: float = 1000.0
+    taxi_distance_jitter: float = 0.12  # per episode, uniform within +-12 % (run lengths vary)
     controller: ControllerParams = field(default_factory=ControllerParams)
     perception: PerceptionParams = field(default_factory=PerceptionParams)
 
@@ -74,6 +76,10 @@ class WorldConfig:
             raise SimError(
                 f"control_period_s = {self.control_period_s}: expected a positive multiple of "
                 f"dt_s = {self.dt_s}"
+            )
+        if not (0.0 <= self.taxi_distance_jitter < 1.0):
+            raise SimError(
+                f"taxi_distance_jitter = {self.taxi_distance_jitter}: expected in [0, 1)"
             )
         if self.taxi_distance_m <= 0:
             raise SimError(f"taxi_distance_m = {self.taxi_distance_m}: expected > 0")
@@ -121,8 +127,10 @@ class TaxiWorld:
         self.pilot = np.zeros(n, bool)
         self.n_estimates = np.zeros(n, np.int64)
         self.new_estimate = np.zeros(n, bool)
-        self.perception = PerceptionModel(
-            cfg.perception, self.period, self.cloud, NoiseSource(seed, idx)
+        noise = NoiseSource(seed, idx)
+        self.perception = PerceptionModel(cfg.perception, self.period, self.cloud, noise)
+        self.taxi_distance_m = cfg.taxi_distance_m * (
+            1.0 + cfg.taxi_distance_jitter * (2.0 * noise.static_uniform[:, 0] - 1.0)
         )
         self.perception.advance(cfg.dt_s, self.cte_m, ~self.done)  # stationary start
         self.cte_est_m = np.zeros(n)
@@ -193,7 +201,7 @@ class TaxiWorld:
         self.perception.advance(dt, self.cte_m, active)
         if self.step_count % cfg.steps_per_control == 0:
             self._control_tick()
-        self.done = self.done | (self.along_m - cfg.start_along_m >= cfg.taxi_distance_m)
+        self.done = self.done | (self.along_m - cfg.start_along_m >= self.taxi_distance_m)
 
     def run_until_done(self, max_time_s: float = 3600.0) -> None:
         """Step until every vehicle is done (or ``max_time_s``), for offline use."""

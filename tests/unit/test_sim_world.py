@@ -54,8 +54,8 @@ def test_episode_covers_taxi_distance_in_about_200_s():
     w = TaxiWorld([_sc(0.0, 0.0)], config=PERFECT)
     w.run_until_done()
     assert w.done[0]
-    assert 185.0 < w.t_s < 215.0
-    assert w.along_m[0] - w.config.start_along_m >= w.config.taxi_distance_m
+    assert 170.0 < w.t_s < 230.0
+    assert w.along_m[0] - w.config.start_along_m >= w.taxi_distance_m[0]
     assert 4.5 < w.speed_mps[0] < 5.5
 
 
