@@ -17,6 +17,7 @@ from collections.abc import Sequence
 COMMAND_MODULES = (
     "sim.commands",
     "models.commands",
+    "models.study.commands",
     "companion.commands",
     "replay.commands",
 )

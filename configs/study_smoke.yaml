@@ -1,0 +1,35 @@
+# Smoke study: the same code path as study_paper.yaml at toy scale (about 2 minutes on this
+# 2-core machine): 12 generated scenarios, 2 models, 2 windows, 2 candidates x 1 run of hp
+# search, 2 repetitions, 1 epoch of tiny models on a subsample of the training windows.
+#   companion study --config configs/study_smoke.yaml --out /tmp/smoke
+name: smoke
+dataset:
+  generate: {scenarios: 12, seed: 3}
+models: [seq2seq, mqcnn]
+targets: [cte, he]
+horizons: [3, 6]
+context_multipliers: [3]
+reference: {h: 3, cm: 3}
+repetitions: 2
+seed: 1
+device: cpu
+training:
+  preset: tiny
+  epochs: 1
+  patience: 1
+  max_train_windows: 1000
+  max_val_windows: 500
+hpsearch:
+  strategy: random
+  candidates: 2
+  runs_per_candidate: 1
+  space:
+    common:
+      lr: [1.0e-3, 1.0e-2]
+      batch_size: [64, 128]
+    mqcnn:
+      channels: [8, 16]
+    seq2seq:
+      decoder_neurons: [8, 16]
+rq3_quantile: 0.995
+latency_windows: 20

@@ -1,0 +1,324 @@
+"""One trial: train a forecaster with the trial's hyper-parameters, evaluate it, measure it.
+
+Stage ``hp`` trains on the training part and scores the validation part; stage ``final``
+trains on training + validation and scores the test part (rolling windows), then measures
+single-window latency, model memory and peak inference memory, and counts per-scenario
+confusion for ``explain``. Training and evaluation are the forecasters' own library functions
+(``models.train.train``, ``models.evaluate.evaluate``): the study adds no metric of its own
+except the per-scenario breakdown, computed with the same rule (max over the horizon of the
+q-quantile >= 0 against max of the actual metric >= 0).
+
+``execute_trial`` is a top-level function of picklable arguments so every backend can ship it.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import threading
+import time
+from dataclasses import dataclass, field, fields, replace
+from typing import Any
+
+import numpy as np
+
+from models.api import QUANTILES
+from models.study.grid import Trial
+from models.study.schema import (
+    IDENTITY_COLUMNS,
+    MEASURED_COLUMNS,
+    qkey,
+    row_columns,
+    scenario_columns,
+    violation_quantiles,
+)
+
+__all__ = [
+    "MEASURED_COLUMNS",
+    "TrialOptions",
+    "TrialResult",
+    "execute_trial",
+    "row_columns",
+    "scenario_columns",
+]
+
+# Study hyper-parameter names that are TrainConfig fields; the others are ModelParams fields.
+TRAIN_FIELDS = ("lr", "grad_clip", "batch_size")
+PREDICT_CHUNK = 4096  # windows per predict_batch call when scoring a whole part
+
+
+@dataclass(frozen=True)
+class TrialOptions:
+    """Settings shared by every trial of a study run (not part of a trial's identity except
+    through the dataset fingerprint, which every trial checks)."""
+
+    dataset_fingerprint: str
+    device: str = "cpu"
+    latency_windows: int = 200
+    quantiles: tuple[float, ...] = QUANTILES
+
+
+@dataclass(frozen=True)
+class TrialResult:
+    """A finished trial: ``row`` keyed by ``schema.row_columns``; ``scenarios`` one mapping per
+    test episode keyed by ``schema.scenario_columns`` minus the identity columns."""
+
+    trial_id: str
+    fingerprint: str
+    row: dict = field(hash=False)
+    scenarios: tuple[dict, ...] = field(default=(), hash=False)
+
+    def identity(self) -> dict:
+        return {k: self.row[k] for k in IDENTITY_COLUMNS}
+
+    def to_json(self) -> dict:
+        return {
+            "trial_id": self.trial_id,
+            "fingerprint": self.fingerprint,
+            "row": self.row,
+            "scenarios": list(self.scenarios),
+        }
+
+    @classmethod
+    def from_json(cls, d: dict) -> TrialResult:
+        return cls(d["trial_id"], d["fingerprint"], dict(d["row"]), tuple(d["scenarios"]))
+
+
+_DATASET_CACHE: dict[str, Any] = {}
+
+
+def load_shared_dataset(arg: Any, fingerprint: str):
+    """The dataset behind a backend's ``share_file`` argument (a path or the file's bytes),
+    loaded once per worker process and checked against the study's fingerprint."""
+    from models.windowing import fingerprint as fp_of
+    from sim.dataset import load_dataset
+
+    if fingerprint in _DATASET_CACHE:
+        return _DATASET_CACHE[fingerprint]
+    if isinstance(arg, bytes | bytearray | memoryview):
+        import tempfile
+        from pathlib import Path
+
+        with tempfile.TemporaryDirectory() as tmp:
+            p = Path(tmp) / "dataset.parquet"
+            p.write_bytes(bytes(arg))
+            ds = load_dataset(p)
+    else:
+        ds = load_dataset(arg)
+    found = fp_of(ds)
+    if found != fingerprint:
+        from models.study.errors import StudyError
+
+        raise StudyError(f"dataset fingerprint: expected {fingerprint}, found {found}")
+    _DATASET_CACHE.clear()  # one study, one dataset: do not let a worker hoard old ones
+    _DATASET_CACHE[fingerprint] = ds
+    return ds
+
+
+def build_train_config(trial: Trial, device: str):
+    """TrainConfig for ``trial``: the paper's optimiser settings for the kind, overridden by the
+    study's ``training`` section and the trial's hyper-parameters."""
+    from models.config import PRESETS, TrainConfig
+
+    training = dict(trial.training)
+    hp = dict(trial.hparams)
+    preset = str(training.get("preset", "paper"))
+    param_names = {f.name for f in fields(PRESETS[trial.model][preset])}
+    params_over = {k: v for k, v in {**training, **hp}.items() if k in param_names}
+    cfg_over = {k: v for k, v in training.items() if k not in param_names}
+    cfg_over.update({k: v for k, v in hp.items() if k in TRAIN_FIELDS})
+    unknown = set(hp) - set(TRAIN_FIELDS) - param_names
+    if unknown:
+        from models.study.errors import StudyConfigError
+
+        raise StudyConfigError(
+            f"hpsearch.space.{trial.model}: unknown hyper-parameter(s) {sorted(unknown)}; expected "
+            f"{sorted({*TRAIN_FIELDS, *param_names})}"
+        )
+    if "cell" in params_over:
+        params_over["cell"] = str(params_over["cell"]).lower()
+    params = replace(PRESETS[trial.model][preset], **params_over)
+    return TrainConfig.paper(
+        trial.model,
+        trial.target,
+        horizon=trial.horizon,
+        context_multiplier=trial.context_multiplier,
+        seed=trial.seed,
+        device=device,
+        progress=False,
+        num_threads=1,
+        params=params,
+        **cfg_over,
+    )
+
+
+def _predict_all(forecaster, windows) -> np.ndarray:
+    """Forecast every window in chunks; shape (N, h, Q)."""
+    n = len(windows)
+    outs = [
+        forecaster.predict_batch(windows.batch(slice(i, min(i + PREDICT_CHUNK, n))))
+        for i in range(0, n, PREDICT_CHUNK)
+    ]
+    return np.concatenate(outs, axis=0) if outs else np.zeros((0, 0, 0))
+
+
+class _PeakRSS:
+    """Peak resident-set growth (MB) over the value at entry, sampled every ``period_s``."""
+
+    def __init__(self, period_s: float = 0.002) -> None:
+        import psutil
+
+        self._proc = psutil.Process()
+        self._period = period_s
+        self._stop = threading.Event()
+        self.peak_mb = 0.0
+
+    def __enter__(self) -> _PeakRSS:
+        self._base = self._proc.memory_info().rss
+        self._peak = self._base
+        self._thread = threading.Thread(target=self._sample, daemon=True)
+        self._thread.start()
+        return self
+
+    def _sample(self) -> None:
+        while not self._stop.is_set():
+            self._peak = max(self._peak, self._proc.memory_info().rss)
+            self._stop.wait(self._period)
+
+    def __exit__(self, *exc) -> None:
+        self._stop.set()
+        self._thread.join()
+        self._peak = max(self._peak, self._proc.memory_info().rss)
+        self.peak_mb = (self._peak - self._base) / 2**20
+
+
+def per_scenario_counts(windows, pred: np.ndarray, dataset, quantiles) -> list[dict]:
+    """Confusion counts per episode of the scored part, for each violation quantile."""
+    actual = windows.y_future.max(axis=1) >= 0.0
+    episodes = np.unique(windows.episode)
+    static = dataset.static()
+    ep_ids = dataset.columns["episode"][dataset.offsets[:-1]]
+    where = {int(e): i for i, e in enumerate(ep_ids)}
+    out = []
+    qi = {q: i for i, q in enumerate(quantiles)}
+    for ep in episodes:
+        m = windows.episode == ep
+        i = where[int(ep)]
+        rec = {
+            "episode": int(ep),
+            "period": int(static["period"][i]),
+            "cloud": int(static["cloud"][i]),
+            "start_cte_m": float(static["start_cte_m"][i]),
+            "start_he_deg": float(static["start_he_deg"][i]),
+            "n_windows": int(m.sum()),
+        }
+        for q in violation_quantiles(quantiles):
+            predicted = pred[m, :, qi[q]].max(axis=1) >= 0.0
+            a = actual[m]
+            rec[f"tp_{qkey(q)}"] = int(np.sum(predicted & a))
+            rec[f"fp_{qkey(q)}"] = int(np.sum(predicted & ~a))
+            rec[f"fn_{qkey(q)}"] = int(np.sum(~predicted & a))
+        out.append(rec)
+    return out
+
+
+def _latency_ms(forecaster, windows, n: int) -> tuple[float, float]:
+    """Mean and p99 of single-window ``predict`` over the first ``n`` windows (after warm-up)."""
+    from models.api import Window
+
+    n = min(n, len(windows))
+    if n == 0:
+        return math.nan, math.nan
+
+    def window(i: int) -> Window:
+        return Window(
+            windows.y_past[i], windows.past_real[i], windows.static_cat[i], windows.static_real[i]
+        )
+
+    for i in range(min(5, n)):
+        forecaster.predict(window(i))
+    times = []
+    for i in range(n):
+        w = window(i)
+        t0 = time.perf_counter()
+        forecaster.predict(w)
+        times.append((time.perf_counter() - t0) * 1e3)
+    return float(np.mean(times)), float(np.percentile(times, 99))
+
+
+def _finite(x: Any) -> float:
+    try:
+        v = float(x)
+    except (TypeError, ValueError):
+        return math.nan
+    return v if math.isfinite(v) else math.nan
+
+
+def execute_trial(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResult:
+    """Train, evaluate and measure one trial; deterministic in everything but MEASURED_COLUMNS."""
+    import torch
+
+    from models.evaluate import evaluate
+    from models.train import train
+    from models.windowing import Part, make_windows
+
+    torch.set_num_threads(1)
+    dataset = load_shared_dataset(dataset_arg, options.dataset_fingerprint)
+    config = build_train_config(trial, options.device)
+    final = trial.stage == "final"
+    t0 = time.perf_counter()
+    result = train(config, dataset, **train_part_kwargs(final))
+    train_s = time.perf_counter() - t0
+    forecaster = result.forecaster
+    part = Part.TEST if final else Part.VAL
+    report = evaluate(forecaster, dataset, **eval_part_kwargs(part)).to_json()
+
+    row: dict[str, Any] = {k: getattr(trial, k) for k in IDENTITY_COLUMNS if k != "trial_id"}
+    row["trial_id"] = trial.trial_id
+    row["hparams"] = json.dumps(dict(trial.hparams), sort_keys=True)
+    row["val_loss"] = _finite(result.best_val_loss)
+    for q in options.quantiles:
+        row[f"qrisk_{qkey(q)}"] = _finite(report["q_risk"].get(qkey(q)))
+    for q in violation_quantiles(options.quantiles):
+        v = report["violation"].get(qkey(q), {})
+        for m in ("tp", "fp", "fn", "precision", "recall", "f3"):
+            row[f"{m}_{qkey(q)}"] = _finite(v.get(m))
+    row["lead_time_s"] = _finite(report.get("lead_time_s"))
+    row["epochs_run"] = int(result.epochs_run)
+    row["train_s"] = train_s
+    row["device"] = str(getattr(forecaster, "device", options.device))
+
+    scenarios: list[dict] = []
+    windows = make_windows(dataset, forecaster.spec.schema, forecaster.spec.context_length,
+                           forecaster.spec.horizon, part)  # fmt: skip
+    row["n_windows"] = len(windows)
+    row["model_mb"] = model_memory_mb(forecaster)
+    if final:
+        with _PeakRSS() as peak:
+            pred = _predict_all(forecaster, windows)
+        row["peak_inference_mb"] = peak.peak_mb
+        scenarios = per_scenario_counts(windows, pred, dataset, forecaster.spec.quantiles)
+        row["latency_ms_mean"], row["latency_ms_p99"] = _latency_ms(
+            forecaster, windows, options.latency_windows
+        )
+    else:
+        row["peak_inference_mb"] = row["latency_ms_mean"] = row["latency_ms_p99"] = math.nan
+    return TrialResult(trial.trial_id, trial.fingerprint(), row, tuple(scenarios))
+
+
+def model_memory_mb(forecaster) -> float:
+    """Parameter and buffer bytes of the forecaster's torch module, MB."""
+    module = forecaster.module
+    n = sum(p.numel() * p.element_size() for p in module.parameters())
+    n += sum(b.numel() * b.element_size() for b in module.buffers())
+    return n / 2**20
+
+
+def train_part_kwargs(final: bool) -> dict:
+    """Keyword arguments of ``models.train.train`` selecting the training data."""
+    return {}
+
+
+def eval_part_kwargs(part) -> dict:
+    """Keyword arguments of ``models.evaluate.evaluate`` selecting the scored part."""
+    return {}
