@@ -1,0 +1,505 @@
+"""A SITL-style autopilot emulator: TaxiWorld (N = 1) speaking MAVLink 2 like ArduPilot.
+
+`companion sim --conn udpout:127.0.0.1:14550 --seed S [--profile ...] [--speedup X]
+[--record out.tlog]` or, programmatically, ``Emulator(conn, EmulatorConfig(...))`` with
+``step()`` / ``run_for(sim_s)`` / ``run()`` and ``stop()``.
+
+As the autopilot (system 1, component 1) it sends HEARTBEAT (type and custom_mode per profile,
+armed flag) at 1 Hz, GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, GPS_RAW_INT, SYSTEM_TIME and
+EKF_STATUS_REPORT at 2-10 Hz (changed by SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM), and the
+estimator's outputs as NAMED_VALUE_FLOAT at the control rate. It answers COMMAND_LONG with
+COMMAND_ACK: DO_SET_MODE (Rover HOLD brakes to a stop; MANUAL hands over to a simulated pilot
+who, after a reaction time, steers back on the TRUE position; AUTO resumes), arm/disarm (disarm:
+throttle cut and braking). STATUSTEXT it receives is reassembled, kept with its simulated time
+(``received_texts``) and forwarded, with every other received packet, to the other links.
+Simulated time runs at ``speedup`` x wall clock; ``time_boot_ms`` follows simulated time.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import select
+import signal
+import sys
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from companion.scenario import Scenario
+from mavlink_io import messages as m
+from mavlink_io.commands import MavCmd, MavResult
+from mavlink_io.connection import MavlinkLink
+from mavlink_io.decode import EstimatorMapping
+from mavlink_io.errors import MavlinkIOError
+from mavlink_io.profiles import AutopilotProfile, profile_info
+from mavlink_io.statustext import StatusTextAssembler
+from mavlink_io.tlog import TlogWriter
+from mavlink_io.wire import Encoder
+from sim.emulator_telemetry import (
+    DATA_STREAMS,
+    DATA_STREAMS_ALL,
+    DEFAULT_RATES_HZ,
+    TelemetryBuilder,
+)
+from sim.errors import SimError
+
+CTE_THRESHOLD_M = 5.0
+HE_THRESHOLD_RAD = math.radians(5.0)
+_ARMED_FLAG = 128
+_CUSTOM_MODE_FLAG = 1
+_MAV_STATE_STANDBY, _MAV_STATE_ACTIVE = 3, 4
+_AUTO = 10
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Fault injection. Intervals are (start_s, end_s) of simulated time."""
+
+    gps_dropouts: tuple[tuple[float, float], ...] = ()
+    estimator_silences: tuple[tuple[float, float], ...] = ()
+    packet_loss: float = 0.0  # probability each sent packet is dropped
+    garbage_hz: float = 0.0  # bursts of random bytes / truncated packets per simulated s
+    estimator_nan: float = 0.0  # probability an estimator output is NaN
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    profile: AutopilotProfile = AutopilotProfile.ARDUPILOT_PLANE
+    seed: int = 0
+    speedup: float = 1.0
+    scenario: Scenario | None = None  # None: drawn from ``seed``
+    duration_s: float | None = None  # None: until the run ends (taxi done or stopped)
+    linger_s: float = 3.0  # simulated seconds of telemetry after the run ended
+    pilot_reaction_s: float = 1.0
+    message_interval_supported: bool = True
+    system_id: int = 1
+    component_id: int = 1
+    mapping: EstimatorMapping = field(default_factory=EstimatorMapping)
+    faults: FaultConfig = field(default_factory=FaultConfig)
+
+
+@dataclass(frozen=True)
+class ReceivedText:
+    t_s: float  # simulated time of arrival
+    severity: int
+    text: str
+    src_system: int
+    src_component: int
+
+
+@dataclass(frozen=True)
+class EmulatorSummary:
+    seed: int
+    profile: str
+    start_cte_m: float
+    start_he_deg: float
+    sim_time_s: float
+    first_cte_violation_s: float | None
+    first_he_violation_s: float | None
+    max_abs_cte_m: float
+    max_abs_he_deg: float
+    left_runway: bool
+    mode: str
+    armed: bool
+    stopped_s: float | None
+    pilot_took_over_s: float | None
+    mode_changes: tuple[tuple[float, str], ...]
+    commands: tuple[tuple[float, int, int], ...]  # (t_s, command, result)
+    statustexts: tuple[ReceivedText, ...]
+    packets_sent: int
+    packets_dropped: int
+    packets_received: int
+    garbage_bursts: int
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+
+def _in(intervals: tuple[tuple[float, float], ...], t: float) -> bool:
+    return any(a <= t < b for a, b in intervals)
+
+
+class Emulator:
+    """The emulated autopilot on one or more links (``conn`` first, then ``gcs``)."""
+
+    def __init__(
+        self,
+        conn: str,
+        config: EmulatorConfig | None = None,
+        gcs: Sequence[str] = (),
+        record: str | None = None,
+        on_event: Callable[[float, str, str], None] | None = None,
+    ) -> None:
+        from sim.scenarios import sample_scenarios
+        from sim.world import TaxiWorld
+
+        self.config = cfg = config or EmulatorConfig()
+        if not cfg.speedup > 0:
+            raise SimError(f"speedup = {cfg.speedup}: expected > 0")
+        self.info = profile_info(cfg.profile)
+        scenario = cfg.scenario or sample_scenarios(1, cfg.seed)[0]
+        self.world = TaxiWorld([scenario], seed=cfg.seed, indices=[0])
+        self.telemetry = TelemetryBuilder(self.world, cfg.mapping)
+        self._tlog = TlogWriter(record, clock_us=self.telemetry.unix_us) if record else None
+        self.links = [
+            MavlinkLink(c, cfg.system_id, cfg.component_id, recorder=self._tlog)
+            for c in (conn, *gcs)
+        ]
+        self._enc = Encoder(cfg.system_id, cfg.component_id)
+        self._rng = np.random.default_rng([cfg.seed, 0xFA17])
+        self.on_event = on_event
+        self.custom_mode = self.info.mode("AUTO")
+        self.armed = True
+        self.intervals_s: dict[int, float | None] = {
+            k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()
+        }
+        self._next_due: dict[int, float] = dict.fromkeys(self.intervals_s, 0.0)
+        self._next_heartbeat = 0.0
+        self._pilot_at: float | None = None
+        self._assembler = StatusTextAssembler()
+        self.received_texts: list[ReceivedText] = []
+        self.mode_changes: list[tuple[float, str]] = []
+        self.commands: list[tuple[float, int, int]] = []
+        self.first_cte_violation_s: float | None = None
+        self.first_he_violation_s: float | None = None
+        self.max_abs_cte_m = abs(float(self.world.cte_m[0]))
+        self.max_abs_he_rad = abs(float(self.world.he_rad[0]))
+        self.left_runway = False
+        self.pilot_took_over_s: float | None = None
+        self.stopped_s: float | None = None
+        self._ended_s: float | None = None
+        self.packets_sent = self.packets_dropped = self.garbage_bursts = 0
+        self._stop = False
+        self._wall0: float | None = None
+        self._t0 = 0.0
+        self._closed = False
+
+    # -- public -----------------------------------------------------------------------------
+    @property
+    def t_s(self) -> float:
+        return self.world.t_s
+
+    @property
+    def finished(self) -> bool:
+        cfg = self.config
+        if self._stop:
+            return True
+        if cfg.duration_s is not None and self.t_s >= cfg.duration_s:
+            return True
+        return self._ended_s is not None and self.t_s >= self._ended_s + cfg.linger_s
+
+    def stop(self) -> None:
+        """Ask a running ``run``/``run_for`` to return (safe from a signal handler)."""
+        self._stop = True
+
+    def step(self) -> None:
+        """One world step (``dt_s`` simulated): pilot, dynamics, telemetry, inbound packets."""
+        w = self.world
+        if self._pilot_at is not None and self.t_s >= self._pilot_at:
+            w.pilot[0] = True
+            self._pilot_at = None
+            self.pilot_took_over_s = self.t_s
+            self._event("pilot", "simulated pilot steering on the true position")
+        w.step()
+        self.telemetry.after_step()
+        self._track_outcome()
+        self._send_due()
+        self._service(0.0)
+
+    def run_for(self, sim_s: float) -> None:
+        """Step for ``sim_s`` simulated seconds at ``speedup`` x wall clock."""
+        end = self.t_s + sim_s
+        while self.t_s < end - 1e-9 and not self.finished:
+            self._paced_step()
+
+    def run(self) -> EmulatorSummary:
+        """Step until finished; returns the summary."""
+        while not self.finished:
+            self._paced_step()
+        return self.summary()
+
+    def summary(self) -> EmulatorSummary:
+        sc = self.world.scenarios[0]
+        return EmulatorSummary(
+            seed=self.config.seed,
+            profile=self.info.profile.value,
+            start_cte_m=sc.start_cte_m,
+            start_he_deg=math.degrees(sc.start_he_rad),
+            sim_time_s=round(self.t_s, 3),
+            first_cte_violation_s=self.first_cte_violation_s,
+            first_he_violation_s=self.first_he_violation_s,
+            max_abs_cte_m=self.max_abs_cte_m,
+            max_abs_he_deg=math.degrees(self.max_abs_he_rad),
+            left_runway=self.left_runway,
+            mode=self.info.mode_name(self.custom_mode),
+            armed=self.armed,
+            stopped_s=self.stopped_s,
+            pilot_took_over_s=self.pilot_took_over_s,
+            mode_changes=tuple(self.mode_changes),
+            commands=tuple(self.commands),
+            statustexts=tuple(self.received_texts),
+            packets_sent=self.packets_sent,
+            packets_dropped=self.packets_dropped,
+            packets_received=sum(link.packets_received for link in self.links),
+            garbage_bursts=self.garbage_bursts,
+        )
+
+    def close(self) -> None:
+        if self._closed:
+            return
+        self._closed = True
+        for link in self.links:
+            link.close()
+        if self._tlog is not None:
+            self._tlog.close()
+
+    def __enter__(self) -> Emulator:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- loop -------------------------------------------------------------------------------
+    def _paced_step(self) -> None:
+        if self._wall0 is None:
+            self._wall0, self._t0 = time.monotonic(), self.t_s
+        self.step()
+        deadline = self._wall0 + (self.t_s - self._t0) / self.config.speedup
+        while not self._stop:
+            left = deadline - time.monotonic()
+            if left <= 0:
+                break
+            self._service(left)
+
+    def _event(self, kind: str, detail: str) -> None:
+        if self.on_event is not None:
+            self.on_event(self.t_s, kind, detail)
+
+    def _track_outcome(self) -> None:
+        w, t = self.world, self.t_s
+        cte, he = abs(float(w.cte_m[0])), abs(float(w.he_rad[0]))
+        self.max_abs_cte_m = max(self.max_abs_cte_m, cte)
+        self.max_abs_he_rad = max(self.max_abs_he_rad, he)
+        if cte >= CTE_THRESHOLD_M and self.first_cte_violation_s is None:
+            self.first_cte_violation_s = t
+            self._event("violation", f"cte {float(w.cte_m[0]):+.2f} m")
+        if he >= HE_THRESHOLD_RAD and self.first_he_violation_s is None:
+            self.first_he_violation_s = t
+            self._event("violation", f"he {math.degrees(float(w.he_rad[0])):+.2f} deg")
+        self.left_runway |= cte > w.runway.width_m / 2
+        if self.stopped_s is None and bool(w.stopped[0]) and bool(w.brake[0]):
+            self.stopped_s = t
+            self._event("stopped", f"at cte {float(w.cte_m[0]):+.2f} m")
+        if self._ended_s is None and (bool(w.done[0]) or self.stopped_s is not None):
+            self._ended_s = t
+
+    # -- sending ----------------------------------------------------------------------------
+    def _send(self, msg: m.OutMessage) -> None:
+        raw = self._enc.encode(msg)
+        if self._tlog is not None:
+            self._tlog.write(raw)
+        f = self.config.faults
+        for link in self.links:
+            if f.packet_loss and self._rng.random() < f.packet_loss:
+                self.packets_dropped += 1
+                continue
+            link.send_raw(raw, record=False)
+            self.packets_sent += 1
+
+    def _send_due(self) -> None:
+        t, f, tel = self.t_s, self.config.faults, self.telemetry
+        if t >= self._next_heartbeat:
+            self._next_heartbeat = t + 1.0
+            base = _CUSTOM_MODE_FLAG | (_ARMED_FLAG if self.armed else 0)
+            status = _MAV_STATE_ACTIVE if self.armed else _MAV_STATE_STANDBY
+            self._send(
+                m.Heartbeat(self.info.mav_type, self.info.autopilot, base, self.custom_mode, status)
+            )
+        gps_ok = not _in(f.gps_dropouts, t)
+        for mid, interval in self.intervals_s.items():
+            if interval is None or t < self._next_due[mid] - 1e-9:
+                continue
+            self._next_due[mid] = max(self._next_due[mid] + interval, t)
+            self._send(tel.message(mid, gps_ok))
+        if self.world.new_estimate[0] and not _in(f.estimator_silences, t):
+            nan = bool(f.estimator_nan) and self._rng.random() < f.estimator_nan
+            for msg in tel.estimator(nan):
+                self._send(msg)
+        if f.garbage_hz and self._rng.random() < f.garbage_hz * self.world.config.dt_s:
+            self._garbage()
+
+    def _garbage(self) -> None:
+        self.garbage_bursts += 1
+        if self._rng.random() < 0.5:
+            junk = self._rng.integers(0, 256, int(self._rng.integers(1, 48)), dtype=np.uint8)
+            data = junk.tobytes()
+        else:  # a truncated packet: valid start, missing tail
+            raw = self._enc.encode(self.telemetry.message(next(iter(DEFAULT_RATES_HZ))))
+            data = raw[: int(self._rng.integers(3, len(raw) - 1))]
+        self.links[0].send_raw(data, record=False)
+
+    # -- receiving --------------------------------------------------------------------------
+    def _service(self, timeout_s: float) -> None:
+        if timeout_s > 0:
+            fds = [fd for fd in (getattr(lk._conn, "fd", None) for lk in self.links) if fd]
+            try:
+                select.select(fds, [], [], timeout_s)
+            except (OSError, ValueError):
+                time.sleep(min(timeout_s, 0.01))
+        for i, link in enumerate(self.links):
+            for pkt in link.recv(0.0):
+                if pkt.bad:
+                    continue
+                for j, other in enumerate(self.links):
+                    if j != i:  # route like ArduPilot: what one link says, the others hear
+                        other.send_raw(pkt.raw, record=False)
+                self._handle(pkt, link)
+
+    def _handle(self, pkt, link: MavlinkLink) -> None:
+        msg = pkt.message()
+        cfg = self.config
+        if isinstance(msg, m.StatusText):
+            for sev, text in self._assembler.feed(msg, (pkt.src_system, pkt.src_component)):
+                rt = ReceivedText(self.t_s, int(sev), text, pkt.src_system, pkt.src_component)
+                self.received_texts.append(rt)
+                self._event(
+                    "statustext", f"{sev.name} {pkt.src_system}/{pkt.src_component} {text!r}"
+                )
+        elif isinstance(msg, m.CommandLong):
+            if msg.target_system in (0, cfg.system_id) and msg.target_component in (
+                0,
+                cfg.component_id,
+            ):
+                result = self._command(msg)
+                self.commands.append((self.t_s, int(msg.command), int(result)))
+                ack = m.CommandAck(msg.command, int(result), pkt.src_system, pkt.src_component)
+                self._send(ack)
+        elif isinstance(msg, m.RequestDataStream) and msg.target_system in (0, cfg.system_id):
+            self._data_stream(msg)
+
+    def _command(self, c: m.CommandLong) -> MavResult:
+        w = self.world
+        if c.command == MavCmd.DO_SET_MODE:
+            if not int(c.params[0]) & _CUSTOM_MODE_FLAG:
+                return MavResult.UNSUPPORTED
+            mode = int(c.params[1])
+            name = self.info.mode_name(mode)
+            if name.startswith("MODE("):
+                return MavResult.FAILED
+            if mode != self.custom_mode:
+                self.custom_mode = mode
+                self.mode_changes.append((self.t_s, name))
+                self._event("mode", name)
+                if name == "HOLD":
+                    w.brake[0] = True
+                elif name == "MANUAL":
+                    self._pilot_at = self.t_s + self.config.pilot_reaction_s
+                elif name == "AUTO":
+                    w.brake[0] = w.pilot[0] = False
+            return MavResult.ACCEPTED
+        if c.command == MavCmd.COMPONENT_ARM_DISARM:
+            arm = c.params[0] >= 0.5
+            if arm != self.armed:
+                self.armed = arm
+                self._event("arm" if arm else "disarm", "throttle cut, braking" if not arm else "")
+                if not arm:
+                    w.brake[0] = True
+            return MavResult.ACCEPTED
+        if c.command == MavCmd.SET_MESSAGE_INTERVAL:
+            if not self.config.message_interval_supported:
+                return MavResult.UNSUPPORTED
+            mid, us = int(c.params[0]), c.params[1]
+            if mid not in self.intervals_s:
+                return MavResult.DENIED
+            if us < 0:
+                self.intervals_s[mid] = None
+            else:
+                self.intervals_s[mid] = 1.0 / DEFAULT_RATES_HZ[mid] if us == 0 else us / 1e6
+                self._next_due[mid] = self.t_s
+            return MavResult.ACCEPTED
+        if c.command == MavCmd.REQUEST_MESSAGE and int(c.params[0]) in self.intervals_s:
+            self._send(self.telemetry.message(int(c.params[0])))
+            return MavResult.ACCEPTED
+        return MavResult.UNSUPPORTED
+
+    def _data_stream(self, r: m.RequestDataStream) -> None:
+        mids = (
+            tuple(self.intervals_s)
+            if r.stream_id == DATA_STREAMS_ALL
+            else DATA_STREAMS.get(r.stream_id, ())
+        )
+        for mid in mids:
+            if not r.start or r.rate_hz <= 0:
+                self.intervals_s[mid] = None
+            else:
+                self.intervals_s[mid] = 1.0 / r.rate_hz
+                self._next_due[mid] = self.t_s
+
+
+def config_from_args(args) -> EmulatorConfig:
+    """The namespace of sim/emulator_args.py (plus ``seed``) -> EmulatorConfig."""
+    faults = FaultConfig(
+        gps_dropouts=tuple(args.gps_dropout),
+        estimator_silences=tuple(args.estimator_silence),
+        packet_loss=args.packet_loss,
+        garbage_hz=args.garbage,
+        estimator_nan=args.estimator_nan,
+    )
+    return EmulatorConfig(
+        profile=AutopilotProfile(args.profile),
+        seed=int(getattr(args, "seed", 0) or 0),
+        speedup=args.speedup,
+        duration_s=args.duration,
+        pilot_reaction_s=args.pilot_reaction,
+        message_interval_supported=not args.no_message_interval,
+        faults=faults,
+    )
+
+
+def _print_event(t_s: float, kind: str, detail: str) -> None:
+    print(f"t={t_s:8.2f} {kind.upper():10s} {detail}", flush=True)
+
+
+def run(args) -> int:
+    """`companion sim --conn ...`: run the emulator until the taxi run ends; print a summary
+    (one JSON line, last on stdout). SIGTERM and Ctrl-C stop it cleanly (tlog closed)."""
+    if not args.conn:
+        raise SimError("--conn: expected a MAVLink connection, e.g. udpout:127.0.0.1:14550")
+    emu = Emulator(args.conn, config_from_args(args), args.gcs, args.record, _print_event)
+    previous = signal.signal(signal.SIGTERM, lambda *_: emu.stop())
+    try:
+        _print_event(
+            0.0, "start", f"{emu.info.profile.value} seed {emu.config.seed} on {args.conn}"
+        )
+        summary = emu.run()
+    except KeyboardInterrupt:
+        summary = emu.summary()
+    finally:
+        emu.close()
+        signal.signal(signal.SIGTERM, previous)
+    print(summary.to_json(), flush=True)
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    """`python -m sim.emulator --conn ... --seed S`: the same as `companion sim --conn`."""
+    import argparse
+
+    from sim.emulator_args import add_emulator_arguments
+
+    p = argparse.ArgumentParser(prog="python -m sim.emulator", description=__doc__.split("\n")[0])
+    p.add_argument("--seed", type=int, default=0, help="scenario and noise seed")
+    add_emulator_arguments(p)
+    args = p.parse_args(argv)
+    try:
+        return run(args)
+    except (SimError, MavlinkIOError) as exc:
+        sys.stderr.write(f"sim.emulator: error: {exc}\n")
+        return 2
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

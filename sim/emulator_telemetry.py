@@ -1,0 +1,161 @@
+"""What the emulated autopilot says about the world: TaxiWorld state -> typed MAVLink messages.
+
+Pure (no sockets, no clock): the emulator loop decides when, this module decides what.
+Vehicle 0 of the world is the emulated aircraft. Time: ``time_boot_ms`` follows simulated time
+(the autopilot booted ``BOOT_OFFSET_S`` before the taxi run starts); UTC is a fixed date at a
+local time matching the scenario's period of day, so the monitor's episode tracker derives the
+same period the world was simulated with.
+"""
+
+from __future__ import annotations
+
+import calendar
+import math
+from collections.abc import Mapping
+
+from companion.scenario import PeriodOfDay
+from mavlink_io import messages as m
+from mavlink_io.decode import EstimatorMapping, EstimatorTransport
+from mavlink_io.streams import (
+    MSG_ATTITUDE,
+    MSG_EKF_STATUS_REPORT,
+    MSG_GLOBAL_POSITION_INT,
+    MSG_GPS_RAW_INT,
+    MSG_SYSTEM_TIME,
+    MSG_VFR_HUD,
+)
+
+BOOT_OFFSET_S = 30.0
+
+# Rates (Hz) the emulator streams before anybody asks, ArduPilot-like SRx defaults.
+DEFAULT_RATES_HZ: Mapping[int, float] = {
+    MSG_GLOBAL_POSITION_INT: 10.0,
+    MSG_ATTITUDE: 10.0,
+    MSG_VFR_HUD: 4.0,
+    MSG_GPS_RAW_INT: 5.0,
+    MSG_SYSTEM_TIME: 4.0,
+    MSG_EKF_STATUS_REPORT: 2.0,
+}
+
+# MAV_DATA_STREAM id -> the messages it turns on (ArduPilot's grouping).
+DATA_STREAMS: Mapping[int, tuple[int, ...]] = {
+    2: (MSG_GPS_RAW_INT,),  # EXTENDED_STATUS
+    6: (MSG_GLOBAL_POSITION_INT,),  # POSITION
+    10: (MSG_ATTITUDE,),  # EXTRA1
+    11: (MSG_VFR_HUD,),  # EXTRA2
+    12: (MSG_SYSTEM_TIME, MSG_EKF_STATUS_REPORT),  # EXTRA3
+}
+DATA_STREAMS_ALL = 0
+
+# KMWH is UTC-7 in June: local 09:00, 15:00 and 23:30 on 2025-06-15.
+_UTC_START = {
+    PeriodOfDay.MORNING: (2025, 6, 15, 16, 0),
+    PeriodOfDay.AFTERNOON: (2025, 6, 15, 22, 0),
+    PeriodOfDay.NIGHT: (2025, 6, 16, 6, 30),
+}
+
+EKF_HEALTHY = 1 | 2 | 4 | 8 | 16 | 32 | 256 | 512  # attitude, velocities, positions, predicted
+EKF_NO_GPS = 1 | 2 | 4 | 8 | 32 | 128  # no absolute horizontal position, constant-position mode
+
+
+def utc_start_us(period: PeriodOfDay) -> int:
+    """Unix time (us) at the start of the taxi run for a period of day."""
+    y, mo, d, h, mi = _UTC_START[PeriodOfDay(period)]
+    return calendar.timegm((y, mo, d, h, mi, 0)) * 1_000_000
+
+
+class TelemetryBuilder:
+    """Builds the messages of vehicle 0 of ``world`` (a sim.world.TaxiWorld)."""
+
+    def __init__(self, world, mapping: EstimatorMapping | None = None) -> None:
+        self.world = world
+        self.mapping = mapping or EstimatorMapping()
+        self.utc0_us = utc_start_us(world.scenarios[0].period)
+        self._prev_he = float(world.he_rad[0])
+        self._prev_t = world.t_s
+        self.yaw_rate = 0.0
+
+    def after_step(self) -> None:
+        """Update derived rates once per world step."""
+        w = self.world
+        dt = w.t_s - self._prev_t
+        if dt > 0:
+            dhe = math.remainder(float(w.he_rad[0]) - self._prev_he, 2 * math.pi)
+            self.yaw_rate = -dhe / dt  # clockwise positive, like the heading
+        self._prev_he, self._prev_t = float(w.he_rad[0]), w.t_s
+
+    def boot_ms(self) -> int:
+        return int(round((self.world.t_s + BOOT_OFFSET_S) * 1000))
+
+    def unix_us(self) -> int:
+        return self.utc0_us + int(round(self.world.t_s * 1e6))
+
+    def _pos(self) -> tuple[float, float, float, float, float]:
+        w = self.world
+        lat, lon = w.lat_lon()
+        hdg = float(w.heading_rad[0])
+        v = float(w.speed_mps[0])
+        return float(lat[0]), float(lon[0]), hdg, v * math.cos(hdg), v * math.sin(hdg)
+
+    def message(self, msg_id: int, gps_ok: bool = True) -> m.OutMessage:
+        """The current value of one telemetry message."""
+        w = self.world
+        lat, lon, hdg, vn, ve = self._pos()
+        alt_mm = int(round(w.runway.elevation_m * 1000))
+        hdg_cdeg = int(round(math.degrees(hdg) * 100)) % 36000
+        if msg_id == MSG_GLOBAL_POSITION_INT:
+            if not gps_ok:  # ArduPilot without a position estimate
+                return m.GlobalPositionInt(self.boot_ms(), 0, 0, 0, 0, 0, 0, 0, hdg_cdeg)
+            return m.GlobalPositionInt(
+                self.boot_ms(),
+                int(round(lat * 1e7)),
+                int(round(lon * 1e7)),
+                alt_mm,
+                0,
+                int(round(vn * 100)),
+                int(round(ve * 100)),
+                0,
+                hdg_cdeg,
+            )
+        if msg_id == MSG_ATTITUDE:
+            yaw = math.remainder(hdg, 2 * math.pi)
+            return m.AttitudeMsg(self.boot_ms(), 0.0, 0.0, yaw, 0.0, 0.0, self.yaw_rate)
+        if msg_id == MSG_VFR_HUD:
+            v = float(w.speed_mps[0])
+            thr = 0 if w.brake[0] else int(min(max(float(w.accel_cmd_mps2[0]), 0.0) * 50, 100))
+            heading = int(round(math.degrees(hdg))) % 360
+            return m.VfrHud(v, v, heading, thr, w.runway.elevation_m, 0.0)
+        if msg_id == MSG_GPS_RAW_INT:
+            v = float(w.speed_mps[0])
+            if not gps_ok:
+                return m.GpsRawInt(self.unix_us(), 1, 0, 0, 0, 65535, 65535, 0, 65535, 0, 0)
+            return m.GpsRawInt(
+                self.unix_us(),
+                3,
+                int(round(lat * 1e7)),
+                int(round(lon * 1e7)),
+                alt_mm,
+                80,
+                120,
+                int(round(v * 100)),
+                hdg_cdeg,
+                14,
+                700,
+            )
+        if msg_id == MSG_SYSTEM_TIME:
+            return m.SystemTimeMsg(self.unix_us(), self.boot_ms())
+        if msg_id == MSG_EKF_STATUS_REPORT:
+            if gps_ok:
+                return m.EkfStatusReport(EKF_HEALTHY, 0.05, 0.04, 0.05, 0.02, 0.0)
+            return m.EkfStatusReport(EKF_NO_GPS, 0.5, 1.2, 0.1, 0.02, 0.0)
+        raise KeyError(msg_id)
+
+    def estimator(self, nan: bool = False) -> tuple[m.OutMessage, ...]:
+        """The learned component's latest output on the wire (NaN when ``nan``)."""
+        w, mp = self.world, self.mapping
+        cte = math.nan if nan else float(w.cte_est_m[0])
+        he = math.nan if nan else mp.he_to_wire(float(w.he_est_rad[0]))
+        tb = self.boot_ms()
+        if mp.transport is EstimatorTransport.DEBUG_VECT:
+            return (m.DebugVect(mp.debug_vect_name, tb * 1000, cte, he, 0.0),)
+        return (m.NamedValueFloat(tb, mp.cte_name, cte), m.NamedValueFloat(tb, mp.he_name, he))
