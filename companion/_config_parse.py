@@ -12,10 +12,8 @@ from pathlib import Path
 from typing import Any
 
 from companion.config import (
-    ALLOWED_ACTIONS,
     DEFAULT_ACTION,
     ActionConfig,
-    ActionKind,
     AutopilotProfile,
     ControlConfig,
     ControlMode,
@@ -26,7 +24,9 @@ from companion.config import (
     PolicyConfig,
     RequirementConfig,
     ScenarioConfig,
+    StopAction,
     TrackerConfig,
+    allowed_actions,
 )
 from companion.decisions import Requirement
 from companion.errors import ConfigError
@@ -262,8 +262,12 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
 
     a = top.section("action")
     profile = a.enum("profile", AutopilotProfile, AutopilotProfile.ARDUPILOT_PLANE.value)
-    allowed = ALLOWED_ACTIONS[profile]
-    action = a.enum("action", ActionKind, DEFAULT_ACTION[profile].value)
+    allowed = allowed_actions(profile)
+    raw_action = a.raw("action", DEFAULT_ACTION[profile].value)
+    if raw_action == "warn-only":  # documented spelling of StopAction.WARN_ONLY ("warn")
+        raw_action = StopAction.WARN_ONLY.value
+    a.data = {**a.data, "action": raw_action}
+    action = a.enum("action", StopAction)
     if action not in allowed:
         raise ConfigError(
             f"action.action: expected one of {[x.value for x in allowed]} for profile "

@@ -12,7 +12,6 @@ Units: SI inside; keys carry their unit (``_s``, ``_m``, ``_deg``, ``_hz``, ``_m
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass, field
 from enum import Enum
 from pathlib import Path
@@ -22,41 +21,26 @@ from companion.decisions import Requirement
 from companion.errors import ConfigError
 from companion.geometry import KMWH_04, Runway
 from companion.scenario import CloudCover, PeriodOfDay
+from mavlink_io.profiles import PROFILES, AutopilotProfile, StopAction
 
 if TYPE_CHECKING:  # pymavlink is imported only when a mapping is built
     from mavlink_io.decode import EstimatorMapping
 
 
-class AutopilotProfile(Enum):
-    """Which autopilot the companion sits beside; decides which actions exist."""
+# The autopilot profiles and their stop actions are mavlink_io's (one definition, pure module);
+# re-exported here because they are configuration. ``ActionKind`` is the same Enum.
+ActionKind = StopAction
 
-    ARDUPILOT_ROVER = "ardupilot-rover"
-    ARDUPILOT_PLANE = "ardupilot-plane"
-    PX4 = "px4"
-    WARN_ONLY = "warn-only"
-
-
-class ActionKind(Enum):
-    """What an escalation asks the autopilot to do (the live app maps it to MAVLink)."""
-
-    HOLD = "hold"  # Rover HOLD mode / PX4 AUTO.LOITER ("Hold")
-    MANUAL = "manual"  # Plane MANUAL: hand back to the pilot
-    DISARM = "disarm"  # MAV_CMD_COMPONENT_ARM_DISARM
-    NONE = "none"  # warn only
-
-
-ALLOWED_ACTIONS: dict[AutopilotProfile, tuple[ActionKind, ...]] = {
-    AutopilotProfile.ARDUPILOT_ROVER: (ActionKind.HOLD, ActionKind.DISARM, ActionKind.NONE),
-    AutopilotProfile.ARDUPILOT_PLANE: (ActionKind.MANUAL, ActionKind.DISARM, ActionKind.NONE),
-    AutopilotProfile.PX4: (ActionKind.HOLD, ActionKind.DISARM, ActionKind.NONE),
-    AutopilotProfile.WARN_ONLY: (ActionKind.NONE,),
+DEFAULT_ACTION: dict[AutopilotProfile, StopAction] = {
+    AutopilotProfile.ARDUPILOT_ROVER: StopAction.HOLD,
+    AutopilotProfile.ARDUPILOT_PLANE: StopAction.MANUAL,
+    AutopilotProfile.PX4: StopAction.HOLD,
 }
-DEFAULT_ACTION: dict[AutopilotProfile, ActionKind] = {
-    AutopilotProfile.ARDUPILOT_ROVER: ActionKind.HOLD,
-    AutopilotProfile.ARDUPILOT_PLANE: ActionKind.MANUAL,
-    AutopilotProfile.PX4: ActionKind.HOLD,
-    AutopilotProfile.WARN_ONLY: ActionKind.NONE,
-}
+
+
+def allowed_actions(profile: AutopilotProfile) -> tuple[StopAction, ...]:
+    """The stop actions ``profile`` supports (mavlink_io.profiles.PROFILES)."""
+    return PROFILES[profile].actions
 
 
 class ControlMode(Enum):
@@ -92,8 +76,14 @@ class PolicyConfig:
 
 @dataclass(frozen=True)
 class ActionConfig:
+    """Which autopilot, and what an escalation asks it to do (WARN_ONLY: nothing)."""
+
     profile: AutopilotProfile = AutopilotProfile.ARDUPILOT_PLANE
-    action: ActionKind = ActionKind.MANUAL
+    action: StopAction = StopAction.MANUAL
+
+    @property
+    def acts(self) -> bool:
+        return self.action is not StopAction.WARN_ONLY
 
 
 @dataclass(frozen=True)
@@ -145,6 +135,14 @@ class MavlinkConfig:
     component_id: int = 191
     signing_key: Path | None = None
     estimator: EstimatorMapping | None = None  # None: mavlink_io defaults
+
+    def estimator_mapping(self) -> EstimatorMapping:
+        """The configured mapping, or mavlink_io's default one."""
+        if self.estimator is not None:
+            return self.estimator
+        from mavlink_io.decode import EstimatorMapping
+
+        return EstimatorMapping()
 
 
 @dataclass(frozen=True)
@@ -221,7 +219,3 @@ def _read_yaml(path: Path) -> Any:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"config file {str(path)!r}: invalid YAML ({exc})") from None
-
-
-def _finite(x: float) -> bool:
-    return isinstance(x, int | float) and not isinstance(x, bool) and math.isfinite(x)

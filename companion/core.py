@@ -27,7 +27,7 @@ from collections.abc import Callable, Mapping
 
 import numpy as np
 
-from companion.config import ActionKind, ControlMode, MonitorConfig
+from companion.config import ControlMode, MonitorConfig
 from companion.decisions import (
     ActionRequest,
     Alert,
@@ -99,8 +99,7 @@ class _Slot:
         self.threshold = cfg.requirement(req).threshold
         self.forecaster = f if why is None else None
         self.mismatch = why
-        act = cfg.action.action is not ActionKind.NONE
-        self.policy = RequirementPolicy(req, cfg.policy, act)
+        self.policy = RequirementPolicy(req, cfg.policy, cfg.action.acts)
         if self.forecaster is not None:
             spec = f.spec
             sch = spec.schema

@@ -26,8 +26,9 @@ policy:
   escalate_on_violation: true # ... or when a violation is actually happening while warned
 
 action:
-  profile: ardupilot-plane    # ardupilot-rover | ardupilot-plane | px4 | warn-only
-  action: manual              # rover/px4: hold | disarm | none; plane: manual | disarm | none
+  profile: ardupilot-plane    # ardupilot-rover | ardupilot-plane | px4
+  action: manual              # rover/px4: hold | disarm | warn; plane: manual | disarm | warn
+                              # (warn = warn-only: alerts, no command)
 
 control:
   mode: on-estimator          # on-estimator | fixed-rate

@@ -9,7 +9,7 @@ import json
 import pytest
 from core_synth import FakeForecaster, taxi_run, violation_time_s
 
-from companion.config import ActionConfig, ActionKind, AutopilotProfile, default_config
+from companion.config import ActionConfig, AutopilotProfile, StopAction, default_config
 from companion.core import MonitorCore
 from companion.cyclelog import CycleLogWriter, read_cycle_log
 from companion.decisions import (
@@ -65,7 +65,8 @@ def test_escalation_requests_the_action_once_before_the_violation():
 
 def test_warn_only_profile_escalates_without_action():
     cfg = dataclasses.replace(
-        default_config(), action=ActionConfig(AutopilotProfile.WARN_ONLY, ActionKind.NONE)
+        default_config(),
+        action=ActionConfig(AutopilotProfile.ARDUPILOT_ROVER, StopAction.WARN_ONLY),
     )
     results = _run(_core(cfg), taxi_run())
     assert _alerts(results, AlertKind.ESCALATION)

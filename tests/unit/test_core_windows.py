@@ -1,0 +1,87 @@
+"""Window builder: resampling to the model step, warm-up, bounded memory, gaps."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from companion.windows import COL_CTE_EST, COL_HE_EST, COL_Y_CTE, COL_Y_HE, History
+
+CAT = np.array([1, 2], dtype=np.int64)
+REAL = np.array([0.5, -1.0])
+
+
+def _fill(h: History, t_end_s: float, hz: float, t0_s: float = 0.0):
+    n = int(round((t_end_s - t0_s) * hz)) + 1
+    for i in range(n):
+        t = t0_s + i / hz
+        h.push(int(round(t * 1e9)), t, -t, 10 * t, 100 + t)  # arange-like "obvious" series
+
+
+def _win(h: History, t_s: float, k: int = 9):
+    return h.window(int(round(t_s * 1e9)), k, 1.0, COL_Y_CTE, (COL_CTE_EST, COL_HE_EST), CAT, REAL)
+
+
+def test_window_samples_the_history_on_the_model_grid_ending_now():
+    h = History(span_s=10.0, dt_s=1.0)
+    _fill(h, 12.3, hz=10)
+    w = _win(h, 12.3)
+    assert w.y_past == pytest.approx(np.arange(4.3, 12.31, 1.0))
+    assert w.past_real[:, 0] == pytest.approx(10 * np.arange(4.3, 12.31, 1.0))
+    assert w.past_real[:, 1] == pytest.approx(100 + np.arange(4.3, 12.31, 1.0))
+    assert w.past_real.shape == (9, 2) and w.static_cat is CAT and w.static_real is REAL
+
+
+def test_other_target_column():
+    h = History(span_s=10.0, dt_s=1.0)
+    _fill(h, 9.0, hz=4)
+    w = h.window(int(9e9), 9, 1.0, COL_Y_HE, (COL_CTE_EST,), CAT, REAL)
+    assert w.y_past == pytest.approx(-np.arange(1.0, 9.01))
+    assert w.past_real.shape == (9, 1)
+
+
+def test_no_window_until_the_context_is_covered():
+    h = History(span_s=10.0, dt_s=1.0)
+    _fill(h, 7.9, hz=10)
+    assert _win(h, 7.9) is None  # needs (k-1) dt = 8 s
+    h.push(int(8.0e9), 8.0, -8.0, 80.0, 108.0)
+    assert _win(h, 8.0) is not None
+
+
+def test_memory_is_bounded_however_fast_rows_arrive():
+    h = History(span_s=10.0, dt_s=1.0)
+    cap = h.cap
+    before = (h._t.nbytes, h._v.nbytes)
+    _fill(h, 60.0, hz=200)  # 200 Hz for a minute
+    assert h.cap == cap and (h._t.nbytes, h._v.nbytes) == before
+    w = _win(h, 60.0)
+    assert w is not None and w.y_past == pytest.approx(np.arange(52.0, 60.01), abs=1e-6)
+
+
+def test_a_gap_longer_than_two_steps_restarts_the_history():
+    h = History(span_s=10.0, dt_s=1.0)
+    _fill(h, 10.0, hz=10)
+    _fill(h, 14.0, hz=10, t0_s=12.5)  # 2.5 s without rows
+    assert h.restarts == 1
+    assert _win(h, 14.0) is None
+
+
+def test_reset_forgets_the_previous_run():
+    h = History(span_s=10.0, dt_s=1.0)
+    _fill(h, 10.0, hz=10)
+    h.reset()
+    assert _win(h, 10.0) is None and h.span_s == 0.0
+
+
+def test_non_finite_rows_are_skipped():
+    h = History(span_s=10.0, dt_s=1.0)
+    _fill(h, 9.0, hz=10)
+    h.push(int(9.05e9), float("nan"), 0.0, 0.0, 0.0)
+    w = _win(h, 9.0)
+    assert np.isfinite(w.y_past).all()
+
+
+def test_window_after_the_newest_row_is_refused():
+    h = History(span_s=10.0, dt_s=1.0)
+    _fill(h, 9.0, hz=10)
+    assert _win(h, 9.5) is None  # would extrapolate

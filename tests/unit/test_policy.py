@@ -1,0 +1,154 @@
+"""Alert policy: debounce, hysteresis, cooldown, escalation, texts."""
+
+from __future__ import annotations
+
+import numpy as np
+
+from companion.config import PolicyConfig
+from companion.decisions import (
+    AlertKind,
+    Forecast,
+    Metric,
+    PolicyState,
+    Requirement,
+    Severity,
+)
+from companion.policy import RequirementPolicy
+
+LEVELS = (0.005, 0.025, 0.05, 0.5, 0.95, 0.975, 0.995)
+NS = 10**8  # 10 Hz cycles
+
+
+def _fc(tail: list[float], req=Requirement.CTE, t=0) -> Forecast:
+    tail_a = np.asarray(tail, dtype=float)
+    q = np.repeat(tail_a[:, None], len(LEVELS), axis=1) - np.linspace(1, 0, len(LEVELS))[None, :]
+    hit = np.flatnonzero(tail_a >= 0)
+    return Forecast(
+        req,
+        t,
+        1.0,
+        LEVELS,
+        q,
+        0.995,
+        q[:, -1],
+        float(tail_a.max()),
+        bool(hit.size),
+        float(hit[0] + 1) if hit.size else None,
+        0,
+    )
+
+
+def _m(y=-3.0, req=Requirement.CTE) -> Metric:
+    return Metric(req, y + 5.0, y + 5.0, 5.0, y)
+
+
+BREACH = [-1.0, -0.2, 0.8]  # breach in 3 s
+SAFE = [-2.0, -2.0, -2.0]
+
+
+def _drive(p, tails, y=-3.0, t0=0):
+    alerts, actions, decisions = [], [], []
+    for i, tail in enumerate(tails):
+        t = t0 + i * NS
+        d, a, act = p.step(t, None if tail is None else _fc(tail, t=t), _m(y), None)
+        alerts += a
+        actions += act
+        decisions.append(d)
+    return alerts, actions, decisions
+
+
+def _policy(**kw) -> RequirementPolicy:
+    return RequirementPolicy(Requirement.CTE, PolicyConfig(**kw), act=True)
+
+
+def test_single_predicted_cycle_is_debounced():
+    alerts, _, _ = _drive(_policy(debounce_cycles=2), [BREACH, SAFE, BREACH, SAFE])
+    assert alerts == []
+
+
+def test_warning_after_debounce_cycles_says_what_when_how_sure():
+    alerts, _, d = _drive(_policy(debounce_cycles=3), [BREACH] * 3)
+    assert [a.severity for a in alerts] == [Severity.WARNING]
+    assert alerts[0].text == "CTE breach in 3s q99.5 +0.8m"
+    assert alerts[0].t_ns == 2 * NS and d[-1].state is PolicyState.WARNING
+
+
+def test_he_warning_is_in_degrees():
+    p = RequirementPolicy(Requirement.HE, PolicyConfig(debounce_cycles=1), act=True)
+    _, a, _ = p.step(0, _fc(BREACH, Requirement.HE), _m(req=Requirement.HE), None)
+    assert a[0].text == "HE breach in 3s q99.5 +0.8deg"
+
+
+def test_clear_needs_hysteresis_cycles_below_zero():
+    p = _policy(debounce_cycles=1, hysteresis_cycles=4, escalate=False)
+    alerts, _, _ = _drive(p, [BREACH, SAFE, SAFE, SAFE, BREACH, SAFE, SAFE, SAFE])
+    assert [a.kind for a in alerts] == [AlertKind.PREDICTED_VIOLATION]  # 3 clear cycles: not yet
+    alerts, _, _ = _drive(p, [SAFE], t0=8 * NS)
+    assert [a.kind for a in alerts] == [AlertKind.CLEAR] and alerts[0].severity is Severity.INFO
+    assert alerts[0].text == "CTE clear q99.5 -2.0m"
+    assert p.state is PolicyState.NOMINAL
+
+
+def test_cooldown_suppresses_repeated_warnings_and_their_clears():
+    p = _policy(debounce_cycles=1, hysteresis_cycles=1, cooldown_s=10.0, escalate=False)
+    seq = [BREACH, SAFE] * 5  # flapping every cycle for 1 s
+    alerts, _, _ = _drive(p, seq)
+    assert [a.kind for a in alerts] == [AlertKind.PREDICTED_VIOLATION, AlertKind.CLEAR]
+    assert p.suppressed == 4
+    alerts, _, _ = _drive(p, [BREACH], t0=11 * 10**9)  # after the cooldown: warned again
+    assert [a.kind for a in alerts] == [AlertKind.PREDICTED_VIOLATION]
+
+
+def test_persisting_prediction_escalates_once_with_an_action():
+    p = _policy(debounce_cycles=1, escalate_after_cycles=5, escalate_within_s=0.0)
+    alerts, actions, d = _drive(p, [BREACH] * 20)
+    assert [a.severity for a in alerts] == [Severity.WARNING, Severity.CRITICAL]
+    assert alerts[1].t_ns == 5 * NS and alerts[1].text.endswith("persists")
+    assert len(actions) == 1 and actions[0].requirement is Requirement.CTE
+    assert d[-1].state is PolicyState.CRITICAL
+
+
+def test_imminent_breach_escalates_at_once_in_one_message():
+    p = _policy(debounce_cycles=2, escalate_within_s=1.0)
+    alerts, actions, _ = _drive(p, [[0.5, 1.0, 1.5]] * 2)
+    assert [a.severity for a in alerts] == [Severity.CRITICAL]
+    assert alerts[0].text == "CTE CRIT in 1s q99.5 +1.5m imminent"
+    assert len(actions) == 1
+
+
+def test_actual_violation_while_warned_escalates():
+    p = _policy(debounce_cycles=1, escalate_after_cycles=100, escalate_within_s=0.0)
+    _drive(p, [BREACH])
+    alerts, actions, _ = _drive(p, [BREACH], y=0.3, t0=NS)
+    assert alerts[0].text.endswith("violated") and actions
+
+
+def test_warn_only_escalates_without_action():
+    p = RequirementPolicy(
+        Requirement.CTE, PolicyConfig(debounce_cycles=1, escalate_within_s=5.0), act=False
+    )
+    alerts, actions, _ = _drive(p, [BREACH])
+    assert alerts[0].severity is Severity.CRITICAL and actions == []
+
+
+def test_missing_forecasts_neither_confirm_nor_clear():
+    p = _policy(debounce_cycles=2, hysteresis_cycles=2, escalate=False)
+    alerts, _, d = _drive(p, [BREACH, None, BREACH])  # the gap resets the debounce
+    assert alerts == [] and d[1].state is PolicyState.IDLE
+    alerts, _, _ = _drive(p, [BREACH, None, None, SAFE], t0=10 * NS)
+    assert [a.kind for a in alerts] == [AlertKind.PREDICTED_VIOLATION]
+    assert p.state is PolicyState.WARNING  # one clear cycle only
+
+
+def test_episode_end_clears_an_active_warning():
+    p = _policy(debounce_cycles=1, escalate=False)
+    _drive(p, [BREACH])
+    a = p.end_episode(NS)
+    assert [x.text for x in a] == ["CTE clear: run ended"] and p.state is PolicyState.NOMINAL
+    assert p.end_episode(2 * NS) == ()
+
+
+def test_alert_texts_fit_one_statustext():
+    p = _policy(debounce_cycles=1, escalate_within_s=5.0)
+    alerts, _, _ = _drive(p, [[-10.0, -0.1, 123.4]])
+    assert all(len(a.text) <= 50 for a in alerts)
