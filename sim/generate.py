@@ -131,10 +131,12 @@ def generate_dataset(
     workers: int | None = None,
     config: WorldConfig | None = None,
     progress: bool = True,
+    chunk_size: int = CHUNK,
 ) -> Dataset:
     """Sample ``n_scenarios`` LHS scenarios and simulate them; deterministic for ``seed``.
 
-    ``workers``: processes (default: all CPUs); 1 runs in this process.
+    ``workers``: processes (default: all CPUs); 1 runs in this process. ``chunk_size``: episodes
+    simulated together; part of the output's identity (keep the default for comparable files).
     """
     if n_scenarios < 1:
         raise SimError(f"--scenarios {n_scenarios}: expected a positive number")
@@ -143,8 +145,13 @@ def generate_dataset(
     config = config or WorldConfig()
     scenarios = sample_scenarios(n_scenarios, seed)
     jobs = [
-        (scenarios[a : a + CHUNK], list(range(a, min(a + CHUNK, n_scenarios))), seed, config)
-        for a in range(0, n_scenarios, CHUNK)
+        (
+            scenarios[a : a + chunk_size],
+            list(range(a, min(a + chunk_size, n_scenarios))),
+            seed,
+            config,
+        )
+        for a in range(0, n_scenarios, chunk_size)
     ]
     workers = min(workers or os.cpu_count() or 1, len(jobs))
     from tqdm import tqdm

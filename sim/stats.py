@@ -21,7 +21,8 @@ def _mad_sd(x: np.ndarray) -> float:
 
 def _error_stats(e_cte: np.ndarray, e_he: np.ndarray, lag1_groups: np.ndarray) -> dict:
     if len(e_cte) < 2:
-        return {"steps": int(len(e_cte))}
+        keys = ("cte_err_mean_m", "he_err_mean_deg", "cte_err_sd_m", "he_err_sd_deg", "err_corr")
+        return {"steps": int(len(e_cte)), **dict.fromkeys(keys)}
     same = lag1_groups[1:] == lag1_groups[:-1]
 
     def lag1(x: np.ndarray) -> float:

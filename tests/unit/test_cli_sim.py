@@ -1,0 +1,97 @@
+"""CLI of the sim room: sim, dataset generate/stats/from-logs; user errors exit 2, one line."""
+
+import json
+
+import pytest
+
+from companion.cli import main
+
+
+def _run(argv, capsys):
+    rc = main(argv)
+    out, err = capsys.readouterr()
+    return rc, out, err
+
+
+def test_sim_prints_summary_json_and_writes_plot(tmp_path, capsys):
+    png = tmp_path / "ep.png"
+    rc, out, _ = _run(["sim", "--seed", "2", "--json", "--plot", str(png)], capsys)
+    assert rc == 0
+    s = json.loads(out)
+    assert {
+        "duration_s",
+        "max_abs_cte_m",
+        "max_abs_he_deg",
+        "cte_violation_s",
+        "he_violation_s",
+    } <= set(s)
+    assert 150 < s["duration_s"] < 250
+    assert png.stat().st_size > 10_000
+
+
+def test_sim_text_summary_and_scenario_overrides(capsys):
+    rc, out, _ = _run(["sim", "--seed", "1", "--period", "night", "--start-he", "3"], capsys)
+    assert rc == 0 and "night" in out and "start he 3.0 deg" in out and "violations" in out
+
+
+def test_dataset_generate_then_stats_json(tmp_path, capsys):
+    p = tmp_path / "d.parquet"
+    rc, out, _ = _run(
+        [
+            "dataset",
+            "generate",
+            "--scenarios",
+            "3",
+            "--seed",
+            "4",
+            "--out",
+            str(p),
+            "--workers",
+            "1",
+            "--quiet",
+        ],
+        capsys,
+    )
+    assert rc == 0 and "3 episodes" in out
+    rc, out, _ = _run(["dataset", "stats", str(p), "--json"], capsys)
+    st = json.loads(out)
+    assert st["episodes"] == 3 and st["dt_s"] == 1.0
+    for key in ("mean_duration_s", "frac_cte_violation_test", "frac_he_violation_test"):
+        assert key in st
+    for period in ("morning", "afternoon", "night"):
+        assert {"cte_err_sd_m", "he_err_sd_deg", "err_corr"} <= set(st["estimator_error"][period])
+
+
+@pytest.mark.parametrize(
+    "argv, needle",
+    [
+        (["dataset", "stats", "/nonexistent/x.parquet"], "not found"),
+        (["dataset", "generate", "--scenarios", "0", "--out", "x.parquet"], "--scenarios"),
+        (
+            ["dataset", "generate", "--scenarios", "2", "--workers", "0", "--out", "x.parquet"],
+            "--workers",
+        ),
+        (["sim", "--start-he", "25"], "--start-he"),
+    ],
+)
+def test_user_errors_exit_2_with_one_line(argv, needle, capsys):
+    rc, out, err = _run(argv, capsys)
+    assert rc == 2
+    assert err.count("\n") == 1 and needle in err and "Traceback" not in err
+
+
+def test_corrupt_dataset_exits_2_with_one_line(tmp_path, capsys):
+    bad = tmp_path / "bad.parquet"
+    bad.write_bytes(b"PAR1 this is not parquet")
+    rc, _, err = _run(["dataset", "stats", str(bad)], capsys)
+    assert rc == 2 and err.count("\n") == 1 and "not a readable Parquet" in err
+
+
+@pytest.mark.parametrize(
+    "argv", [["sim", "--seed", "x"], ["dataset", "generate", "--scenarios", "2"]]
+)
+def test_bad_arguments_exit_2(argv, capsys):
+    with pytest.raises(SystemExit) as exc:
+        main(argv)
+    assert exc.value.code == 2
+    assert capsys.readouterr().err.strip().count("\n") == 0
