@@ -1,0 +1,111 @@
+"""Replay speed: a 200 s log with 10 Hz telemetry through the monitor core, both requirements.
+
+    python -m bench.replay --json
+
+Prints one JSON object: ``wall_s`` (replay of the file: parse + decode + core + forecasts,
+best of ``--repeat``), ``realtime_factor`` (log seconds per wall second), the log's size, how
+many samples/cycles/forecasts ran, the split of the time (parse+decode alone), and which
+forecasters were used (``models``: the shipped TFT defaults when ``models.load`` can load them,
+else the test-only analytic trend forecaster, flagged by ``models_are_defaults``).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import platform
+import tempfile
+import time
+from pathlib import Path
+
+
+def _forecasters():
+    from companion.decisions import Requirement
+    from replay.run import load_model
+
+    try:
+        fc = {Requirement.CTE: load_model("default:cte"), Requirement.HE: load_model("default:he")}
+        return fc, True, None
+    except Exception as exc:  # noqa: BLE001 - no shipped defaults yet: say so in the JSON
+        fc = {
+            Requirement.CTE: load_model("analytic:cte"),
+            Requirement.HE: load_model("analytic:he"),
+        }
+        return fc, False, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m bench.replay")
+    ap.add_argument("--json", action="store_true", help="print one JSON object")
+    ap.add_argument("--repeat", type=int, default=3)
+    ap.add_argument("--duration", type=float, default=200.0, help="log length, s")
+    ap.add_argument("--telemetry-hz", type=float, default=10.0)
+    args = ap.parse_args(argv)
+
+    import torch
+
+    torch.set_num_threads(1)
+    from companion.config import default_config
+    from replay.driver import replay_file
+    from replay.sources import make_source
+    from replay.synth import VIOLATING, synth_packets, write_tlog
+
+    cfg = default_config()
+    forecasters, defaults, why = _forecasters()
+    with tempfile.TemporaryDirectory() as d:
+        log = Path(d) / "bench.tlog"
+        scenario, seed, index = VIOLATING
+        # The run itself lasts ~185 s; a stationary pre-roll pads the log to the duration.
+        packets = list(synth_packets(scenario, seed, index, telemetry_hz=args.telemetry_hz))
+        run_s = (packets[-1][0] - packets[0][0]) / 1e6
+        pre = max(0.0, args.duration - run_s)
+        packets = list(
+            synth_packets(scenario, seed, index, telemetry_hz=args.telemetry_hz, preroll_s=pre)
+        )
+        n_packets = write_tlog(log, packets)
+        parse = []
+        for _ in range(args.repeat):
+            t0 = time.perf_counter()
+            src = make_source(log)
+            n_samples = sum(1 for _ in src.samples())
+            parse.append(time.perf_counter() - t0)
+        walls, run = [], None
+        for _ in range(args.repeat):
+            run = replay_file(log, cfg, forecasters)
+            walls.append(run.wall_s)
+        size = log.stat().st_size
+    wall = min(walls)
+    out = {
+        "bench": "replay",
+        "log_s": run.log_duration_s,
+        "telemetry_hz": args.telemetry_hz,
+        "packets": n_packets,
+        "log_bytes": size,
+        "samples": n_samples,
+        "cycles": len(run.cycles),
+        "forecasts": sum(len(c.forecasts) for c in run.cycles),
+        "wall_s": wall,
+        "realtime_factor": run.log_duration_s / wall,
+        "goal_realtime_factor": 500.0,
+        "parse_decode_s": min(parse),
+        "core_and_forecast_s": max(0.0, wall - min(parse)),
+        "batched_forecasts": False,
+        "models": {r.value: f.spec.kind for r, f in forecasters.items()},
+        "models_are_defaults": defaults,
+        "defaults_unavailable": why,
+        "repeat": args.repeat,
+        "torch_threads": torch.get_num_threads(),
+        "cpu": platform.processor() or platform.machine(),
+        "cpu_count": os.cpu_count(),
+    }
+    if args.json:
+        print(json.dumps(out))
+    else:
+        for k, v in out.items():
+            print(f"{k:>22}: {v}")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

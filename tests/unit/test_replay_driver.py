@@ -1,0 +1,131 @@
+"""The replay driver: deterministic, corruption-tolerant, same decisions on the intact parts."""
+
+from __future__ import annotations
+
+import json
+import time
+
+import pytest
+
+from companion.config import default_config
+from companion.decisions import Requirement
+from companion.testing_forecaster import trend_forecasters
+from replay.driver import replay_file
+from replay.mcap_out import tlog_packets, write_raw_mcap
+from replay.report import TIMING_KEYS, summarize
+from replay.run import run_replay
+from replay.synth import VIOLATING, synth_packets, write_tlog
+
+PAYLOAD_BYTE = 8 + 10 + 1
+
+
+@pytest.fixture(scope="module")
+def records():
+    scenario, seed, index = VIOLATING
+    return list(synth_packets(scenario, seed, index, max_s=45.0))
+
+
+@pytest.fixture(scope="module")
+def log(tmp_path_factory, records):
+    p = tmp_path_factory.mktemp("drv") / "run.tlog"
+    write_tlog(p, records)
+    return p
+
+
+@pytest.fixture()
+def setup():
+    cfg = default_config()
+    fc = {Requirement(k): v for k, v in trend_forecasters().items()}
+    return cfg, fc
+
+
+def _decisions(run):
+    return [c.to_json_dict(include_timing=False) for c in run.cycles]
+
+
+def test_replay_runs_forecasts_on_log_time(log, setup):
+    cfg, fc = setup
+    run = replay_file(log, cfg, fc)
+    assert run.cycles, "no control cycle"
+    assert any(c.forecasts for c in run.cycles)
+    assert all(run.first_t_ns <= c.t_ns <= run.last_t_ns for c in run.cycles)
+    assert run.log_duration_s == pytest.approx(45.0, abs=0.2)
+
+
+def test_replay_twice_gives_identical_output(tmp_path, log, setup):
+    cfg, fc = setup
+    outs = []
+    for k in range(2):
+        d = tmp_path / f"r{k}"
+        s = run_replay([str(log)], cfg, fc, report=str(d), progress=False)
+        for key in TIMING_KEYS:
+            s.pop(key)
+        saved = json.loads((d / "summary.json").read_text())
+        for key in TIMING_KEYS:
+            saved.pop(key)
+        assert saved == json.loads(json.dumps(s))
+        outs.append((s, (d / "monitor.mcap").read_bytes(), (d / "config.yaml").read_text()))
+    assert outs[0] == outs[1]
+
+
+def test_corrupted_log_gives_the_decisions_of_its_intact_parts(tmp_path, records, setup):
+    cfg, fc = setup
+    bad = set(range(100, len(records), 97))
+    blobs = [t.to_bytes(8, "big") + raw for t, raw in records]
+    for i in bad:
+        b = bytearray(blobs[i])
+        b[PAYLOAD_BYTE] ^= 0xA5
+        blobs[i] = bytes(b)
+    corrupt = tmp_path / "corrupt.tlog"
+    corrupt.write_bytes(b"".join(blobs))
+    intact = tmp_path / "intact.tlog"
+    write_tlog(intact, [r for i, r in enumerate(records) if i not in bad])
+    run_c = replay_file(corrupt, cfg, fc)
+    run_i = replay_file(intact, cfg, fc)
+    assert run_c.stats.bad_packets == len(bad)
+    assert summarize(run_c, cfg, fc)["bad_packets"] == len(bad)
+    assert _decisions(run_c) == _decisions(run_i)
+    assert any(c.forecasts for c in run_c.cycles)
+
+
+def test_truncated_log_gives_the_decisions_of_its_prefix(tmp_path, records, setup):
+    cfg, fc = setup
+    keep = int(len(records) * 0.7)
+    blobs = [t.to_bytes(8, "big") + raw for t, raw in records]
+    cut = tmp_path / "cut.tlog"
+    cut.write_bytes(b"".join(blobs[:keep]) + blobs[keep][:20])
+    prefix = tmp_path / "prefix.tlog"
+    write_tlog(prefix, records[:keep])
+    run_c = replay_file(cut, cfg, fc)
+    assert run_c.stats.truncated == 1
+    assert _decisions(run_c) == _decisions(replay_file(prefix, cfg, fc))
+
+
+def test_mcap_and_tlog_of_one_session_give_identical_decisions(tmp_path, log, setup):
+    cfg, fc = setup
+    mc = tmp_path / "run.mcap"
+    write_raw_mcap(mc, ((t, b) for t, b, _ in tlog_packets(log)))
+    assert _decisions(replay_file(mc, cfg, fc)) == _decisions(replay_file(log, cfg, fc))
+
+
+def test_speed_paces_the_replay_to_the_real_time_factor(tmp_path, records, setup):
+    cfg, fc = setup
+    short = tmp_path / "short.tlog"
+    write_tlog(short, [r for r in records if r[0] - records[0][0] <= 4_000_000])
+    t0 = time.perf_counter()
+    run = replay_file(short, cfg, fc, speed=10.0)
+    wall = time.perf_counter() - t0
+    assert wall >= run.log_duration_s / 10.0 * 0.95
+    assert run.realtime_factor == pytest.approx(10.0, rel=0.3)
+
+
+def test_quantile_override_reaches_the_core(tmp_path, log, setup):
+    import dataclasses
+
+    cfg, fc = setup
+    low = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, quantile=0.5))
+    run = replay_file(log, low, fc)
+    qs = {f.q for c in run.cycles for f in c.forecasts}
+    assert qs == {0.5}
+    s = summarize(run, low, fc)
+    assert s["quantile"] == 0.5 and s["config"]["policy"]["quantile"] == 0.5
