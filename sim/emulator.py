@@ -448,9 +448,21 @@ def config_from_args(args) -> EmulatorConfig:
         garbage_hz=args.garbage,
         estimator_nan=args.estimator_nan,
     )
+    from sim.episode import make_scenario
+
+    seed = int(getattr(args, "seed", 0) or 0)
+    # The same scenario `companion sim --seed S` simulates offline (with its overrides).
+    scenario = make_scenario(
+        seed,
+        getattr(args, "period", None),
+        getattr(args, "cloud", None),
+        getattr(args, "start_cte", None),
+        getattr(args, "start_he", None),
+    )
     return EmulatorConfig(
         profile=AutopilotProfile(args.profile),
-        seed=int(getattr(args, "seed", 0) or 0),
+        seed=seed,
+        scenario=scenario,
         speedup=args.speedup,
         duration_s=args.duration,
         pilot_reaction_s=args.pilot_reaction,
