@@ -35,6 +35,7 @@ from companion.decisions import (
     CycleResult,
     CycleTrigger,
     Forecast,
+    FusedState,
     HealthIssue,
     HealthReport,
     Metric,
@@ -223,7 +224,7 @@ class MonitorCore:
                     1, (now_ns - self._next_cycle_ns) // self._period_ns + 1
                 )
                 return self._run_cycle(now_ns, CycleTrigger.TIMER)
-        report, alerts, changed = self._health(now_ns, utc_needed=self._utc_needed())
+        report, alerts, changed = self._health(now_ns, self.fusion.state_at(now_ns))
         if not changed:
             return None
         return self._result(now_ns, CycleTrigger.HEALTH, (), (), (), alerts, (), report)
@@ -318,11 +319,7 @@ class MonitorCore:
             decisions.append(decision)
             alerts.extend(a)
             actions.extend(acts)
-        # A covariance blow-up while fixes keep arriving is divergence, not a dropout.
-        last_fix = self.fusion.last_fix_ns
-        fresh = last_fix is not None and t - last_fix <= self._coast_ns
-        blown = fresh and not state.cte_var_m2 <= self.config.fusion.max_cte_sd_m**2
-        report, health_alerts, _ = self._health(t, blown, self._utc_needed())
+        report, health_alerts, _ = self._health(t, state)
         return self._result(
             t,
             trigger,
@@ -384,9 +381,14 @@ class MonitorCore:
             self._last_fc_error_ns = t
             return None, NoForecastReason.FORECASTER_ERROR
         tail = q[:, slot.qi]
-        tail_max = float(tail.max())
-        hit = np.flatnonzero(tail >= 0.0)
-        ttb = float((hit[0] + 1) * slot.dt) if hit.size else None
+        # h is a handful of steps: a Python scan beats three numpy reductions here.
+        tail_list = tail.tolist()
+        tail_max = max(tail_list)
+        ttb = (
+            next((i + 1) * slot.dt for i, v in enumerate(tail_list) if v >= 0.0)
+            if tail_max >= 0.0
+            else None
+        )
         fc = Forecast(
             slot.req,
             t,
@@ -402,8 +404,12 @@ class MonitorCore:
         )
         return fc, None
 
-    def _health(self, t: int, sd_exceeded: bool = False, utc_needed: bool = False):
+    def _health(self, t: int, state: FusedState):
         fu = self.fusion
+        # A covariance blow-up while fixes keep arriving is divergence, not a dropout.
+        last_fix = fu.last_fix_ns
+        fresh = last_fix is not None and t - last_fix <= self._coast_ns
+        sd_exceeded = fresh and not state.cte_var_m2 <= self.config.fusion.max_cte_sd_m**2
         mism = tuple(s.req.label for s in self._slots if s.mismatch is not None)
         h = HealthInputs(
             t_ns=t,
@@ -417,7 +423,7 @@ class MonitorCore:
             last_deadline_miss_ns=self._last_miss_ns,
             last_forecaster_error_ns=self._last_fc_error_ns,
             schema_mismatch=mism,
-            utc_needed_unknown=utc_needed,
+            utc_needed_unknown=self._utc_needed(),
             all_requirements_unusable=all(s.forecaster is None for s in self._slots),
             gps_rejected=fu.rejected,
             estimator_invalid=self._est_invalid,

@@ -108,10 +108,7 @@ class _Channel:
         if wrap:  # put the measured angle on the same branch as the estimate
             z = z.copy()
             z[0, 0] = kf.x[0, 0] + math.remainder(z[0, 0] - kf.x[0, 0], 2.0 * math.pi)
-        H = kf.H
-        y = z - H @ kf.x
-        S = H @ kf.P @ H.T + kf.R
-        d2 = float((y.T @ np.linalg.solve(S, y))[0, 0])
+        d2 = self._mahalanobis2(z)
         if not math.isfinite(d2) or d2 > self.gate2:
             self.rejected += 1
             self.consecutive_rejects += 1
@@ -126,6 +123,22 @@ class _Channel:
         self.consecutive_rejects = 0
         self.last_accept_ns = t_ns
         return FixOutcome.ACCEPTED
+
+    def _mahalanobis2(self, z: np.ndarray) -> float:
+        """Squared Mahalanobis distance of the innovation, written out for H = I (2-D) or
+        H = [1 0] (1-D): this runs on every sample, and numpy's generic solve costs ~10x more."""
+        x, P, R = self.kf.x, self.kf.P, self.kf.R
+        y0 = z[0, 0] - x[0, 0]
+        s00 = P[0, 0] + R[0, 0]
+        if z.shape[0] == 1:
+            return y0 * y0 / s00 if s00 > 0.0 else math.inf
+        y1 = z[1, 0] - x[1, 0]
+        s01 = P[0, 1] + R[0, 1]
+        s11 = P[1, 1] + R[1, 1]
+        det = s00 * s11 - s01 * s01
+        if not det > 0.0:
+            return math.inf
+        return float((y0 * y0 * s11 - 2.0 * y0 * y1 * s01 + y1 * y1 * s00) / det)
 
     def at(self, t_ns: int) -> tuple[float, float, float]:
         """(value, rate, variance of value) propagated to ``t_ns`` without changing the filter."""

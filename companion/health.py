@@ -35,6 +35,7 @@ _TEXT: dict[HealthIssue, str] = {
     HealthIssue.UTC_UNKNOWN: "no UTC time, period guessed",
 }
 # Issues after which no trustworthy forecast is possible at all.
+_ORDER = tuple(HealthIssue)  # report/alert order: the Enum's
 _BLINDING = frozenset({HealthIssue.TELEMETRY_STALE, HealthIssue.ESTIMATOR_SILENT})
 
 
@@ -70,6 +71,8 @@ class HealthMonitor:
         self._estimator_ns = int(cfg.estimator_timeout_s * 1e9)
         self._window_ns = int(cfg.glitch_window_s * 1e9)
         self.active: frozenset[HealthIssue] = frozenset()
+        self._report: HealthReport | None = None
+        self._counters: tuple[int, int, int, int] = (0, 0, 0, 0)
 
     def _recent(self, t_ns: int, when: int | None) -> bool:
         return when is not None and t_ns - when <= self._window_ns
@@ -102,8 +105,11 @@ class HealthMonitor:
         """-> (HealthReport, alerts tuple, changed flag). ``detail`` adds text to an issue's
         alert (e.g. which requirement's model mismatches)."""
         now = self.issues(h)
-        appeared = [i for i in HealthIssue if i in now and i not in self.active]
-        cleared = [i for i in HealthIssue if i in self.active and i not in now]
+        counters = (h.gps_rejected, h.estimator_invalid, h.fusion_resets, h.deadline_misses)
+        if now == self.active and self._report is not None and counters == self._counters:
+            return self._report, (), False  # the common cycle: nothing changed
+        appeared = [i for i in _ORDER if i in now and i not in self.active]
+        cleared = [i for i in _ORDER if i in self.active and i not in now]
         self.active = now
         alerts = []
         for i in appeared:
@@ -121,12 +127,6 @@ class HealthMonitor:
             state = HealthState.BLIND
         else:
             state = HealthState.DEGRADED
-        report = HealthReport(
-            state,
-            tuple(i for i in HealthIssue if i in now),
-            h.gps_rejected,
-            h.estimator_invalid,
-            h.fusion_resets,
-            h.deadline_misses,
-        )
-        return report, tuple(alerts), bool(appeared or cleared)
+        self._report = HealthReport(state, tuple(i for i in _ORDER if i in now), *counters)
+        self._counters = counters
+        return self._report, tuple(alerts), bool(appeared or cleared)

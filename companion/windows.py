@@ -52,6 +52,10 @@ class History:
         self.cap = int(math.ceil(span_s / self.min_spacing_s)) + 4
         self._t = np.zeros(2 * self.cap)
         self._v = np.zeros((_NCOL, 2 * self.cap))
+        self._offsets: dict[tuple[int, float], np.ndarray] = {}  # (k, dt) -> grid offsets
+        self._cache_key: tuple | None = None
+        self._version = 0  # bumped on every write: invalidates the resample cache
+        self._cache = np.zeros((_NCOL, 1))
         self.reset()
 
     def reset(self) -> None:
@@ -59,6 +63,7 @@ class History:
         self._t0_ns: int | None = None
         self._n = 0
         self._w = 0
+        self._cache_key = None
         self.restarts = getattr(self, "restarts", -1) + 1
 
     @property
@@ -103,6 +108,7 @@ class History:
         self._n = min(self._n + 1, cap)
 
     def _write(self, i: int, t: float, a: float, b: float, c: float, d: float) -> None:
+        self._version += 1
         j = i + self.cap
         self._t[i] = self._t[j] = t
         v = self._v
@@ -135,10 +141,27 @@ class History:
         t = (t_ns - self._t0_ns) * 1e-9
         if t > ts[-1] + _TOL or t - (k - 1) * dt_s < ts[0] - _TOL:
             return None
-        grid = t - dt_s * np.arange(k - 1, -1, -1, dtype=np.float64)
-        vals = self._v[:, start : start + n]
-        y = np.interp(grid, ts, vals[target_col])
-        past = np.empty((k, len(past_cols)))
-        for j, c in enumerate(past_cols):
-            past[:, j] = np.interp(grid, ts, vals[c])
+        grid_vals = self._resample(t, k, dt_s, start, n)
+        y = grid_vals[target_col].copy()
+        past = grid_vals[list(past_cols)].T.copy()
         return Window(y, past, static_cat, static_real)
+
+    def _resample(self, t: float, k: int, dt_s: float, start: int, n: int) -> np.ndarray:
+        """All columns at the grid ``t - (k-1-j) dt``, shape (NCOL, k), linearly interpolated.
+        Cached per (t, k, dt) and buffer version, so the second requirement's window in a cycle
+        costs only its copies."""
+        key = (t, k, dt_s, self._version)
+        if self._cache_key == key:
+            return self._cache
+        offsets = self._offsets.get((k, dt_s))
+        if offsets is None:
+            offsets = self._offsets[(k, dt_s)] = dt_s * np.arange(k - 1, -1, -1, dtype=np.float64)
+        ts = self._t[start : start + n]
+        grid = t - offsets
+        vals = self._v[:, start : start + n]
+        out = np.empty((_NCOL, k))
+        for c in range(_NCOL):  # np.interp per column beats a vectorised lerp at these sizes
+            out[c] = np.interp(grid, ts, vals[c])
+        self._cache_key = key
+        self._cache = out
+        return out

@@ -1,0 +1,104 @@
+"""Health through the core: every failing check is visible in the CycleResult and alerted once."""
+
+from __future__ import annotations
+
+from core_synth import FakeForecaster, taxi_run
+
+from companion.config import HealthConfig, default_config
+from companion.core import MonitorCore
+from companion.decisions import AlertKind, HealthIssue, HealthState, Requirement, Severity
+from companion.health import HealthInputs, HealthMonitor
+
+
+def _core(cfg=None):
+    fc = {Requirement.CTE: FakeForecaster("cte"), Requirement.HE: FakeForecaster("he")}
+    return MonitorCore(cfg or default_config(), fc, clock_ns=lambda: 0)
+
+
+def _run(core, samples):
+    return [r for s in samples if (r := core.feed(s)) is not None]
+
+
+def _health_alerts(results):
+    return [a for r in results for a in r.alerts if a.kind is AlertKind.HEALTH]
+
+
+def test_gps_glitch_is_counted_alerted_and_does_not_cause_a_warning():
+    results = _run(_core(), taxi_run(drift_start_s=None, duration_s=20.0, glitch_at_s=(12.0,)))
+    assert results[-1].health.gps_rejected == 1
+    texts = [a.text for a in _health_alerts(results)]
+    assert texts == ["HEALTH GPS glitch rejected", "HEALTH ok: GPS glitch rejected"]
+    assert not [a for r in results for a in r.alerts if a.kind is AlertKind.PREDICTED_VIOLATION]
+
+
+def test_persistent_jump_resets_fusion_and_reports_divergence():
+    samples = taxi_run(
+        drift_start_s=None,
+        duration_s=20.0,
+        glitch_at_s=tuple(12.0 + 0.1 * i for i in range(8)),
+        glitch_m=8.0,
+    )
+    results = _run(_core(), samples)
+    assert results[-1].health.fusion_resets >= 1
+    assert HealthIssue.FUSION_DIVERGED in {a.issue for a in _health_alerts(results)}
+
+
+def test_missing_utc_during_a_run_is_a_notice_and_degrades():
+    results = _run(_core(), taxi_run(drift_start_s=None, duration_s=5.0, utc_us=None))
+    utc = [a for a in _health_alerts(results) if a.issue is HealthIssue.UTC_UNKNOWN]
+    assert len(utc) == 1 and utc[0].severity is Severity.NOTICE
+    assert results[-1].health.state is HealthState.DEGRADED
+
+
+def test_healthy_run_is_ok_and_silent():
+    results = _run(_core(), taxi_run(drift_start_s=None, duration_s=20.0))
+    assert all(r.health.state is HealthState.OK for r in results)
+    assert _health_alerts(results) == []
+
+
+def test_poll_between_cycles_does_not_flap_health():
+    core = _core()
+    samples = taxi_run(drift_start_s=None, duration_s=10.0)
+    flips = []
+    for s in samples:
+        core.feed(s)
+        r = core.poll(s.t_ns)
+        if r is not None:
+            flips.append(r)
+    assert flips == []
+
+
+def test_stale_telemetry_before_any_fix_is_blind():
+    core = _core()
+    core.poll(0)
+    r = core.poll(int(1.5e9))
+    assert r is not None and r.health.state is HealthState.BLIND
+    assert {HealthIssue.TELEMETRY_STALE, HealthIssue.ESTIMATOR_SILENT} <= set(r.health.issues)
+
+
+def test_transient_issue_stays_raised_for_the_glitch_window_then_clears():
+    hm = HealthMonitor(HealthConfig(glitch_window_s=2.0))
+
+    def inputs(t_s, miss_s):
+        return HealthInputs(
+            int(t_s * 1e9),
+            0,
+            int(t_s * 1e9),
+            int(t_s * 1e9),
+            None,
+            None,
+            None,
+            False,
+            int(miss_s * 1e9),
+            None,
+            (),
+            False,
+            False,
+        )
+
+    _, a1, _ = hm.evaluate(inputs(1.0, 1.0))
+    _, a2, _ = hm.evaluate(inputs(2.5, 1.0))
+    report, a3, changed = hm.evaluate(inputs(3.5, 1.0))
+    assert [a.text for a in a1] == ["HEALTH forecaster over deadline"]
+    assert a2 == () and changed and report.state is HealthState.OK
+    assert [a.severity for a in a3] == [Severity.INFO]
