@@ -51,6 +51,10 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     p.add_argument("--cloud", choices=("none", "low", "moderate", "high"), help="override")
     p.add_argument("--start-cte", type=float, default=None, help="override start cte, m")
     p.add_argument("--start-he", type=float, default=None, help="override start he, deg")
+    p.add_argument(
+        "--episode", type=int, default=None, help="replay episode I of the --scenarios dataset"
+    )
+    p.add_argument("--scenarios", type=int, default=1996, help="dataset size for --episode")
     p.add_argument("--plot", metavar="OUT.png", help="plot cte and he against the thresholds")
     p.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     add_emulator_arguments(p)
@@ -128,8 +132,16 @@ def _sim(args: argparse.Namespace) -> int:
         return run(args)
     from sim.episode import make_scenario, plot_episode, run_episode
 
-    sc = make_scenario(args.seed, args.period, args.cloud, args.start_cte, args.start_he)
-    res = run_episode(args.seed, sc)
+    sc = make_scenario(
+        args.seed,
+        args.period,
+        args.cloud,
+        args.start_cte,
+        args.start_he,
+        args.episode,
+        args.scenarios,
+    )
+    res = run_episode(args.seed, sc, index=args.episode or 0)
     summ = res.summary()
     if args.plot:
         plot_episode(res, args.plot)

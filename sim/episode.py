@@ -71,9 +71,19 @@ def make_scenario(
     cloud: str | None = None,
     start_cte_m: float | None = None,
     start_he_deg: float | None = None,
+    episode: int | None = None,
+    n_scenarios: int = 1996,
 ) -> Scenario:
-    """The scenario drawn for ``seed`` (one LHS sample), with optional overrides."""
-    base = sample_scenarios(1, seed)[0]
+    """The scenario drawn for ``seed`` (one LHS sample), with optional overrides.
+
+    With ``episode`` set: episode ``episode`` of the ``n_scenarios`` dataset of ``seed``.
+    """
+    if episode is None:
+        base = sample_scenarios(1, seed)[0]
+    elif not 0 <= episode < n_scenarios:
+        raise SimError(f"--episode {episode}: expected 0 <= episode < --scenarios {n_scenarios}")
+    else:
+        base = sample_scenarios(n_scenarios, seed)[episode]
     try:
         p = PeriodOfDay[period.upper()] if period else base.period
         c = CloudCover[cloud.upper()] if cloud else base.cloud
@@ -91,9 +101,14 @@ def make_scenario(
     )
 
 
-def run_episode(seed: int, scenario: Scenario, config: WorldConfig | None = None) -> EpisodeResult:
-    """Simulate one episode (vehicle index 0 of ``seed``) and sample it at 1 s."""
-    ep = simulate_chunk([scenario], [0], seed, config or WorldConfig())[0]
+def run_episode(
+    seed: int, scenario: Scenario, config: WorldConfig | None = None, index: int = 0
+) -> EpisodeResult:
+    """Simulate one episode (vehicle ``index`` of ``seed``) and sample it at 1 s.
+
+    With the scenario and index of a dataset episode this reproduces that episode exactly.
+    """
+    ep = simulate_chunk([scenario], [index], seed, config or WorldConfig())[0]
     return EpisodeResult(
         seed,
         scenario,

@@ -95,3 +95,35 @@ def test_bad_arguments_exit_2(argv, capsys):
         main(argv)
     assert exc.value.code == 2
     assert capsys.readouterr().err.strip().count("\n") == 0
+
+
+def test_sim_episode_reproduces_the_dataset_episode(tmp_path, capsys):
+    from sim.dataset import load_dataset
+
+    p = tmp_path / "d.parquet"
+    main(
+        [
+            "dataset",
+            "generate",
+            "--scenarios",
+            "4",
+            "--seed",
+            "9",
+            "--out",
+            str(p),
+            "--quiet",
+            "--workers",
+            "1",
+        ]
+    )
+    capsys.readouterr()
+    ep = load_dataset(p).episode(2)
+    rc, out, _ = _run(
+        ["sim", "--seed", "9", "--episode", "2", "--scenarios", "4", "--json"], capsys
+    )
+    s = json.loads(out)
+    assert rc == 0
+    assert s["duration_s"] == float(ep["t_s"][-1])
+    assert s["max_abs_cte_m"] == pytest.approx(float(abs(ep["cte_act_m"]).max()), abs=1e-5)
+    rc, _, err = _run(["sim", "--seed", "9", "--episode", "4", "--scenarios", "4"], capsys)
+    assert rc == 2 and "--episode" in err
