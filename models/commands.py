@@ -1,7 +1,139 @@
-"""Subcommands this room contributes to the `companion` CLI (see companion/cli.py)."""
+"""Subcommands this room contributes to the `companion` CLI (see companion/cli.py).
+
+- ``companion train --model KIND --target {cte,he} --data PATH --horizon 3
+  --context-multiplier 3 --out PATH [--epochs --batch-size --lr --grad-clip --preset --seed ...]``
+- ``companion evaluate --model PATH|default:cte|default:he --data PATH --json``
+"""
+
+from __future__ import annotations
 
 import argparse
+
+KINDS = ("tft", "mqcnn", "seq2seq", "deepar")
 
 
 def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
     """Register this room's subcommands on ``sub`` (top-level options on ``parser``)."""
+    p = sub.add_parser("train", help="train a forecaster on a dataset and write its artifact")
+    p.add_argument("--model", required=True, choices=KINDS, help="model kind")
+    p.add_argument("--target", required=True, choices=("cte", "he"), help="safety requirement")
+    p.add_argument("--data", required=True, help="dataset Parquet file")
+    p.add_argument("--horizon", type=int, default=3, help="forecast horizon h, steps")
+    p.add_argument("--context-multiplier", type=int, default=3, help="cm: context k = cm * h")
+    p.add_argument("--out", required=True, help="artifact path to write (.pt)")
+    p.add_argument("--epochs", type=int, default=None, help="maximum epochs (default 20)")
+    p.add_argument("--batch-size", type=int, default=None, help="default: the study's choice")
+    p.add_argument("--lr", type=float, default=None, help="Adam learning rate")
+    p.add_argument("--grad-clip", type=float, default=None, help="gradient-norm clip")
+    p.add_argument("--preset", default="paper", choices=("paper", "small", "tiny"))
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument("--patience", type=int, default=None, help="early-stopping patience, epochs")
+    p.add_argument("--max-train-windows", type=int, default=None, help="subsample training windows")
+    p.add_argument(
+        "--y-noise-std", type=float, default=0.0, help="noise on past metric, target units"
+    )
+    p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
+    p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    p.add_argument(
+        "--eval-data", default=None, help="also evaluate on this dataset, write OUT.eval.json"
+    )
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=_train)
+
+    e = sub.add_parser("evaluate", help="score a forecaster on a dataset's test part")
+    e.add_argument("--model", required=True, help="artifact path, default:cte or default:he")
+    e.add_argument("--data", required=True, help="dataset Parquet file")
+    e.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
+    e.add_argument("--y-noise-std", type=float, default=0.0, help="noise on past metric (ablation)")
+    e.add_argument("--samples", type=int, default=None, help="DeepAR sample paths per window")
+    e.add_argument("--seed", type=int, default=0)
+    e.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    e.set_defaults(func=_evaluate)
+
+
+def _train(args: argparse.Namespace) -> int:
+    import json
+    import sys
+    from dataclasses import replace
+    from pathlib import Path
+
+    from models.artifact import save
+    from models.config import TrainConfig
+    from models.train import train
+    from sim.dataset import load_dataset
+
+    cfg = TrainConfig.paper(
+        args.model,
+        args.target,
+        horizon=args.horizon,
+        context_multiplier=args.context_multiplier,
+        preset=args.preset,
+        seed=args.seed,
+        device=args.device,
+        y_noise_std=args.y_noise_std,
+        max_train_windows=args.max_train_windows,
+        num_threads=args.threads,
+        progress=not args.quiet,
+    )
+    overrides = {
+        "epochs": args.epochs,
+        "batch_size": args.batch_size,
+        "lr": args.lr,
+        "grad_clip": args.grad_clip,
+        "patience": args.patience,
+    }
+    cfg = replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
+    dataset = load_dataset(args.data)
+    result = train(cfg, dataset)
+    out = save(result.forecaster, args.out, extra={"data_path": str(args.data)})
+    summary = {
+        "out": str(out),
+        "best_epoch": result.best_epoch,
+        "epochs_run": len(result.history),
+        "best_val_loss": round(min(e.val_loss for e in result.history), 6),
+        "train_seconds": round(result.train_seconds, 1),
+        "n_train_windows": result.n_train_windows,
+    }
+    if args.eval_data:
+        from models.evaluate import evaluate
+
+        report = evaluate(result.forecaster, load_dataset(args.eval_data), seed=args.seed)
+        eval_path = Path(str(out).removesuffix(".pt") + ".eval.json")
+        eval_path.write_text(report.to_json() + "\n")
+        summary["eval"] = str(eval_path)
+    sys.stdout.write(json.dumps(summary) + "\n")
+    return 0
+
+
+def _evaluate(args: argparse.Namespace) -> int:
+    import sys
+
+    import torch
+
+    from models.artifact import load, resolve
+    from models.evaluate import evaluate
+    from sim.dataset import load_dataset
+
+    if args.threads:
+        torch.set_num_threads(args.threads)
+    forecaster = load(args.model, n_samples=args.samples, seed=args.seed)
+    report = evaluate(
+        forecaster,
+        load_dataset(args.data),
+        y_noise_std=args.y_noise_std,
+        seed=args.seed,
+        model_info={"path": str(resolve(args.model))},
+        data_info={"path": str(args.data)},
+    )
+    if args.json:
+        sys.stdout.write(report.to_json() + "\n")
+    else:
+        v = report.violation[report.alarm_quantile]
+        r = report.baselines["reactive"]
+        sys.stdout.write(
+            f"{report.model['kind']}/{report.model['target']} on {report.n_windows} test windows: "
+            f"q-Risk(0.5)={report.q_risk[0.5]:.4f} q-Risk(0.995)={report.q_risk[0.995]:.4f} "
+            f"P={v.precision:.3f} R={v.recall:.3f} F3={v.f3:.3f} lead={v.lead_time_s}s | "
+            f"reactive(margin {r.margin}) F3={r.f3:.3f} lead={r.lead_time_s}s\n"
+        )
+    return 0

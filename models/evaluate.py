@@ -1,0 +1,156 @@
+"""Evaluation on the test part (rolling windows): q-Risk, violation prediction, baselines.
+
+``evaluate(forecaster, dataset) -> EvalReport``; ``EvalReport.to_json()`` is exactly the object
+``companion evaluate --json`` prints:
+
+    {"model": {...}, "data": {...}, "n_windows": N, "alarm_quantile": 0.995,
+     "q_risk": {"0.005": .., ..., "0.995": ..},
+     "violation": {"0.5": {tp, fp, fn, tn, precision, recall, f3, lead_time_s, ...}, ...},
+     "lead_time_s": <lead time at alarm_quantile>,
+     "baselines": {"reactive": {..., "margin": m}, "persistence": {...}},
+     "y_noise_std": 0.0}
+
+A violation is predicted for a window when the maximum over the horizon of a quantile is >= 0
+and is true when the maximum of the actual metric over the horizon is >= 0. The reactive
+baseline alarms when the current metric is >= -margin, the margin (target units) maximising F3
+on the validation part; persistence forecasts the current value for every step and quantile.
+"""
+
+from __future__ import annotations
+
+import json
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from models.api import Forecaster
+from models.metrics import ViolationMetrics, q_risk, violation_metrics
+from models.windowing import Part, WindowArrays, make_windows
+
+ALARM_QUANTILE = 0.995
+MARGIN_GRID = np.round(np.arange(0.0, 5.0001, 0.05), 4)  # target units (m or deg)
+
+
+def qkey(q: float) -> str:
+    """Quantile key as written in JSON: 0.995 -> "0.995", 0.5 -> "0.5"."""
+    return repr(float(q))
+
+
+@dataclass(frozen=True)
+class EvalReport:
+    """Metrics of one forecaster on one dataset's test part. Keys of the dicts are quantiles."""
+
+    model: dict
+    data: dict
+    n_windows: int
+    q_risk: dict[float, float]
+    violation: dict[float, ViolationMetrics]
+    baselines: dict[str, ViolationMetrics]
+    alarm_quantile: float = ALARM_QUANTILE
+    y_noise_std: float = 0.0
+    extra: dict = field(default_factory=dict)
+
+    @property
+    def lead_time_s(self) -> float | None:
+        v = self.violation.get(self.alarm_quantile)
+        return None if v is None else v.lead_time_s
+
+    def to_dict(self) -> dict:
+        d = {
+            "model": self.model,
+            "data": self.data,
+            "n_windows": self.n_windows,
+            "alarm_quantile": self.alarm_quantile,
+            "q_risk": {qkey(q): round(v, 6) for q, v in self.q_risk.items()},
+            "violation": {qkey(q): v.to_json() for q, v in self.violation.items()},
+            "lead_time_s": self.lead_time_s,
+            "baselines": {k: v.to_json() for k, v in self.baselines.items()},
+            "y_noise_std": self.y_noise_std,
+        }
+        d.update(self.extra)
+        return d
+
+    def to_json(self) -> str:
+        return json.dumps(self.to_dict(), indent=2, sort_keys=False)
+
+
+def _reactive(w: WindowArrays, margin: float, dt_s: float) -> ViolationMetrics:
+    y_now = w.y_past[:, -1]
+    warn = y_now >= -margin
+    actual = w.y_future.max(1) >= 0
+    return violation_metrics(
+        warn, actual, warn, y_now, w.y_future[:, 0], w.episode, w.origin, dt_s, margin
+    )
+
+
+def choose_margin(val: WindowArrays, dt_s: float) -> float:
+    """The reactive margin with the best F3 on ``val`` (ties: the smallest margin)."""
+    best_m, best_f = 0.0, -1.0
+    for m in MARGIN_GRID:
+        f = _reactive(val, float(m), dt_s).f3
+        if f > best_f + 1e-12:
+            best_m, best_f = float(m), f
+    return best_m
+
+
+def perturb(w: WindowArrays, std: float, seed: int) -> WindowArrays:
+    """Windows whose past metric carries i.i.d. Gaussian noise of ``std`` (target units), as the
+    monitor's fused estimate would; targets stay the ground truth."""
+    if std <= 0:
+        return w
+    rng = np.random.default_rng(seed)
+    return w.with_y_past(w.y_past + rng.normal(0.0, std, size=w.y_past.shape))
+
+
+def evaluate(
+    forecaster: Forecaster,
+    dataset,
+    *,
+    y_noise_std: float = 0.0,
+    seed: int = 0,
+    model_info: dict | None = None,
+    data_info: dict | None = None,
+) -> EvalReport:
+    """Score ``forecaster`` on the test part of ``dataset`` (a ``sim.dataset.Dataset``).
+
+    ``y_noise_std`` (target units) perturbs the past metric fed to the forecaster and to the
+    baselines (noise ablation); the truth is never perturbed.
+    """
+    spec = forecaster.spec
+    k, h, dt = spec.context_length, spec.horizon, float(dataset.dt_s)
+    test = perturb(make_windows(dataset, spec.schema, k, h, Part.TEST), y_noise_std, seed)
+    val = perturb(make_windows(dataset, spec.schema, k, h, Part.VAL), y_noise_std, seed + 1)
+    pred = forecaster.predict_batch(test.batch())  # (N, h, Q)
+    actual = test.y_future.max(1) >= 0
+    y_now, y_next = test.y_past[:, -1], test.y_future[:, 0]
+    risks = {q: q_risk(test.y_future, pred[:, :, i], q) for i, q in enumerate(spec.quantiles)}
+    violation = {}
+    for i, q in enumerate(spec.quantiles):
+        if q < 0.5:
+            continue
+        warn = pred[:, :, i].max(1) >= 0
+        violation[q] = violation_metrics(
+            warn, actual, warn, y_now, y_next, test.episode, test.origin, dt
+        )
+    margin = choose_margin(val, dt) if len(val) else 0.0
+    baselines = {"reactive": _reactive(test, margin, dt)}
+    persist = _reactive(test, 0.0, dt)
+    baselines["persistence"] = ViolationMetrics(**{**persist.__dict__, "margin": None})
+    model = {
+        "kind": spec.kind,
+        "target": spec.target,
+        "horizon": spec.horizon,
+        "context_multiplier": spec.context_multiplier,
+        "dt_s": spec.dt_s,
+        **(model_info or {}),
+    }
+    data = {
+        "seed": dataset.seed,
+        "n_episodes": dataset.n_episodes,
+        "part": "test",
+        "episodes_with_violation": int(len(np.unique(test.episode[actual]))),
+        **(data_info or {}),
+    }
+    return EvalReport(
+        model, data, len(test), risks, violation, baselines, ALARM_QUANTILE, y_noise_std
+    )

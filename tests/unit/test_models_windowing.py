@@ -1,0 +1,52 @@
+"""Per-series 70/10/20 time split without look-ahead; normalisation from the train part only."""
+
+import numpy as np
+
+from models.api import FeatureSchema
+from models.synthetic import make_dataset
+from models.windowing import Normalizer, Part, fingerprint, make_windows, split_bounds
+
+
+def test_split_bounds_are_70_10_20():
+    assert split_bounds(100) == (70, 80)
+    assert split_bounds(200) == (140, 160)
+
+
+def test_windows_respect_their_part_and_never_look_ahead():
+    ds = make_dataset(3, 50, seed=1)
+    schema = FeatureSchema.for_target("cte")
+    k, h = 9, 3
+    a, b = split_bounds(50)
+    tr = make_windows(ds, schema, k, h, Part.TRAIN)
+    va = make_windows(ds, schema, k, h, Part.VAL)
+    te = make_windows(ds, schema, k, h, Part.TEST)
+    assert tr.origin.max() + h < a  # every train target inside the train part
+    assert va.origin.min() + 1 >= a and va.origin.max() + h < b
+    assert te.origin.min() + 1 >= b and te.origin.max() + h <= 49
+    # rolling windows: stride 1 on the test part, every target step of the part is covered
+    per_ep = te.origin[te.episode == 0]
+    assert np.all(np.diff(per_ep) == 1)
+    assert per_ep.min() + 1 == b and per_ep.max() + h == 49
+    # values: context ends at the origin, targets follow it
+    ep0 = ds.episode(0)
+    i = 0
+    t = int(te.origin[i])
+    assert np.array_equal(te.y_past[i], ep0["y_cte_m"][t - k + 1 : t + 1])
+    assert np.array_equal(te.y_future[i], ep0["y_cte_m"][t + 1 : t + 1 + h])
+    assert te.past_real.shape == (len(te), k, 2)
+
+
+def test_normalizer_uses_train_part_only():
+    ds = make_dataset(2, 40, seed=2)
+    schema = FeatureSchema.for_target("he")
+    norm = Normalizer.fit(ds, schema)
+    a, _ = split_bounds(40)
+    y = np.concatenate([ds.episode(i)["y_he_deg"][:a] for i in range(2)]).astype(np.float64)
+    assert np.isclose(norm.y_mean, y.mean()) and np.isclose(norm.y_std, y.std())
+    assert Normalizer.from_dict(norm.to_dict()) == norm
+
+
+def test_fingerprint_changes_with_the_data():
+    ds1, ds2 = make_dataset(2, 30, seed=1), make_dataset(2, 30, seed=2)
+    assert fingerprint(ds1) == fingerprint(make_dataset(2, 30, seed=1))
+    assert fingerprint(ds1) != fingerprint(ds2)
