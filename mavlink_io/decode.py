@@ -129,7 +129,8 @@ class Decoder:
 
     The autopilot is identified by ``autopilot_system``/``autopilot_component`` when given,
     otherwise learnt from the first HEARTBEAT whose type is a vehicle (not a GCS, companion,
-    gimbal, camera or ADS-B). Until it is known, telemetry from any system is accepted.
+    gimbal, camera or ADS-B), from ``autopilot_system`` when only that is given. Until it is
+    known, telemetry from any system is accepted.
     """
 
     def __init__(
@@ -200,8 +201,12 @@ class Decoder:
 
     def _heartbeat(self, msg, t_ns: int) -> tuple[Sample, ...]:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
-        if self.autopilot_system is None:
-            if msg.type in _NOT_AUTOPILOT_TYPES or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID:
+        if self.autopilot_system is None or self.autopilot_component is None:
+            if (
+                msg.type in _NOT_AUTOPILOT_TYPES
+                or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID
+                or self.autopilot_system not in (None, sysid)
+            ):
                 self._c["foreign_heartbeats"] += 1
                 return ()
             self.learn_autopilot(sysid, compid)

@@ -137,3 +137,15 @@ def test_packet_split_across_reads_is_reassembled():
 def test_mapping_rejects_names_that_do_not_fit_the_wire_field(name):
     with pytest.raises(MavlinkIOError, match="cte_name"):
         EstimatorMapping(cte_name=name)
+
+
+def test_configured_system_id_still_rejects_a_gcs_heartbeat_on_that_system():
+    d = Decoder(autopilot_system=1)
+    gcs_same_sysid = new_codec(1, 190)
+    assert (
+        d.decode(_hb(gcs_same_sysid, mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID), 1) == ()
+    )
+    assert d.decode(_hb(new_codec(2, 1)), 2) == ()
+    (state,) = d.decode(_hb(), 3)
+    assert (state.system_id, state.component_id) == (1, 1)
+    assert d.stats.foreign_heartbeats == 2
