@@ -17,27 +17,30 @@ Simulated time runs at ``speedup`` x wall clock; ``time_boot_ms`` follows simula
 
 from __future__ import annotations
 
-import json
 import math
 import select
 import signal
 import sys
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from companion.scenario import Scenario
 from mavlink_io import messages as m
 from mavlink_io.commands import MavCmd, MavResult
 from mavlink_io.connection import MavlinkLink
-from mavlink_io.decode import EstimatorMapping
 from mavlink_io.errors import MavlinkIOError
-from mavlink_io.profiles import AutopilotProfile, profile_info
+from mavlink_io.profiles import profile_info
 from mavlink_io.statustext import StatusTextAssembler
 from mavlink_io.tlog import TlogWriter
 from mavlink_io.wire import Encoder
+from sim.emulator_config import (  # noqa: F401 - re-exported: the emulator's public types
+    EmulatorConfig,
+    EmulatorSummary,
+    FaultConfig,
+    ReceivedText,
+    config_from_args,
+)
 from sim.emulator_telemetry import (
     DATA_STREAMS,
     DATA_STREAMS_ALL,
@@ -51,71 +54,6 @@ HE_THRESHOLD_RAD = math.radians(5.0)
 _ARMED_FLAG = 128
 _CUSTOM_MODE_FLAG = 1
 _MAV_STATE_STANDBY, _MAV_STATE_ACTIVE = 3, 4
-_AUTO = 10
-
-
-@dataclass(frozen=True)
-class FaultConfig:
-    """Fault injection. Intervals are (start_s, end_s) of simulated time."""
-
-    gps_dropouts: tuple[tuple[float, float], ...] = ()
-    estimator_silences: tuple[tuple[float, float], ...] = ()
-    packet_loss: float = 0.0  # probability each sent packet is dropped
-    garbage_hz: float = 0.0  # bursts of random bytes / truncated packets per simulated s
-    estimator_nan: float = 0.0  # probability an estimator output is NaN
-
-
-@dataclass(frozen=True)
-class EmulatorConfig:
-    profile: AutopilotProfile = AutopilotProfile.ARDUPILOT_PLANE
-    seed: int = 0
-    speedup: float = 1.0
-    scenario: Scenario | None = None  # None: drawn from ``seed``
-    duration_s: float | None = None  # None: until the run ends (taxi done or stopped)
-    linger_s: float = 3.0  # simulated seconds of telemetry after the run ended
-    pilot_reaction_s: float = 1.0
-    message_interval_supported: bool = True
-    system_id: int = 1
-    component_id: int = 1
-    mapping: EstimatorMapping = field(default_factory=EstimatorMapping)
-    faults: FaultConfig = field(default_factory=FaultConfig)
-
-
-@dataclass(frozen=True)
-class ReceivedText:
-    t_s: float  # simulated time of arrival
-    severity: int
-    text: str
-    src_system: int
-    src_component: int
-
-
-@dataclass(frozen=True)
-class EmulatorSummary:
-    seed: int
-    profile: str
-    start_cte_m: float
-    start_he_deg: float
-    sim_time_s: float
-    first_cte_violation_s: float | None
-    first_he_violation_s: float | None
-    max_abs_cte_m: float
-    max_abs_he_deg: float
-    left_runway: bool
-    mode: str
-    armed: bool
-    stopped_s: float | None
-    pilot_took_over_s: float | None
-    mode_changes: tuple[tuple[float, str], ...]
-    commands: tuple[tuple[float, int, int], ...]  # (t_s, command, result)
-    statustexts: tuple[ReceivedText, ...]
-    packets_sent: int
-    packets_dropped: int
-    packets_received: int
-    garbage_bursts: int
-
-    def to_json(self) -> str:
-        return json.dumps(asdict(self))
 
 
 def _in(intervals: tuple[tuple[float, float], ...], t: float) -> bool:
@@ -437,38 +375,6 @@ class Emulator:
             else:
                 self.intervals_s[mid] = 1.0 / r.rate_hz
                 self._next_due[mid] = self.t_s
-
-
-def config_from_args(args) -> EmulatorConfig:
-    """The namespace of sim/emulator_args.py (plus ``seed``) -> EmulatorConfig."""
-    faults = FaultConfig(
-        gps_dropouts=tuple(args.gps_dropout),
-        estimator_silences=tuple(args.estimator_silence),
-        packet_loss=args.packet_loss,
-        garbage_hz=args.garbage,
-        estimator_nan=args.estimator_nan,
-    )
-    from sim.episode import make_scenario
-
-    seed = int(getattr(args, "seed", 0) or 0)
-    # The same scenario `companion sim --seed S` simulates offline (with its overrides).
-    scenario = make_scenario(
-        seed,
-        getattr(args, "period", None),
-        getattr(args, "cloud", None),
-        getattr(args, "start_cte", None),
-        getattr(args, "start_he", None),
-    )
-    return EmulatorConfig(
-        profile=AutopilotProfile(args.profile),
-        seed=seed,
-        scenario=scenario,
-        speedup=args.speedup,
-        duration_s=args.duration,
-        pilot_reaction_s=args.pilot_reaction,
-        message_interval_supported=not args.no_message_interval,
-        faults=faults,
-    )
 
 
 def _print_event(t_s: float, kind: str, detail: str) -> None:

@@ -1,0 +1,108 @@
+"""Configuration and results of the autopilot emulator (sim/emulator.py), kept apart so the
+emulator module stays about its loop. Pure data; ``config_from_args`` maps the CLI namespace of
+sim/emulator_args.py onto ``EmulatorConfig``."""
+
+from __future__ import annotations
+
+import json
+from dataclasses import asdict, dataclass, field
+
+from companion.scenario import Scenario
+from mavlink_io.decode import EstimatorMapping
+from mavlink_io.profiles import AutopilotProfile
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    """Fault injection. Intervals are (start_s, end_s) of simulated time."""
+
+    gps_dropouts: tuple[tuple[float, float], ...] = ()
+    estimator_silences: tuple[tuple[float, float], ...] = ()
+    packet_loss: float = 0.0  # probability each sent packet is dropped
+    garbage_hz: float = 0.0  # bursts of random bytes / truncated packets per simulated s
+    estimator_nan: float = 0.0  # probability an estimator output is NaN
+
+
+@dataclass(frozen=True)
+class EmulatorConfig:
+    profile: AutopilotProfile = AutopilotProfile.ARDUPILOT_PLANE
+    seed: int = 0
+    speedup: float = 1.0
+    scenario: Scenario | None = None  # None: drawn from ``seed``
+    duration_s: float | None = None  # None: until the run ends (taxi done or stopped)
+    linger_s: float = 3.0  # simulated seconds of telemetry after the run ended
+    pilot_reaction_s: float = 1.0
+    message_interval_supported: bool = True
+    system_id: int = 1
+    component_id: int = 1
+    mapping: EstimatorMapping = field(default_factory=EstimatorMapping)
+    faults: FaultConfig = field(default_factory=FaultConfig)
+
+
+@dataclass(frozen=True)
+class ReceivedText:
+    t_s: float  # simulated time of arrival
+    severity: int
+    text: str
+    src_system: int
+    src_component: int
+
+
+@dataclass(frozen=True)
+class EmulatorSummary:
+    seed: int
+    profile: str
+    start_cte_m: float
+    start_he_deg: float
+    sim_time_s: float
+    first_cte_violation_s: float | None
+    first_he_violation_s: float | None
+    max_abs_cte_m: float
+    max_abs_he_deg: float
+    left_runway: bool
+    mode: str
+    armed: bool
+    stopped_s: float | None
+    pilot_took_over_s: float | None
+    mode_changes: tuple[tuple[float, str], ...]
+    commands: tuple[tuple[float, int, int], ...]  # (t_s, command, result)
+    statustexts: tuple[ReceivedText, ...]
+    packets_sent: int
+    packets_dropped: int
+    packets_received: int
+    garbage_bursts: int
+
+    def to_json(self) -> str:
+        return json.dumps(asdict(self))
+
+
+def config_from_args(args) -> EmulatorConfig:
+    """The namespace of sim/emulator_args.py (plus ``seed``) -> EmulatorConfig."""
+    faults = FaultConfig(
+        gps_dropouts=tuple(args.gps_dropout),
+        estimator_silences=tuple(args.estimator_silence),
+        packet_loss=args.packet_loss,
+        garbage_hz=args.garbage,
+        estimator_nan=args.estimator_nan,
+    )
+    from sim.episode import make_scenario
+
+    seed = int(getattr(args, "seed", 0) or 0)
+    # The same scenario `companion sim --seed S` simulates offline (with its overrides).
+    scenario = make_scenario(
+        seed,
+        getattr(args, "period", None),
+        getattr(args, "cloud", None),
+        getattr(args, "start_cte", None),
+        getattr(args, "start_he", None),
+    )
+    return EmulatorConfig(
+        profile=AutopilotProfile(args.profile),
+        seed=seed,
+        scenario=scenario,
+        speedup=args.speedup,
+        duration_s=args.duration,
+        pilot_reaction_s=args.pilot_reaction,
+        message_interval_supported=not args.no_message_interval,
+        faults=faults,
+    )
