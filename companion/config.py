@@ -12,7 +12,8 @@ Units: SI inside; keys carry their unit (``_s``, ``_m``, ``_deg``, ``_hz``, ``_m
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
+import math
+from dataclasses import dataclass, field, fields
 from enum import Enum
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
@@ -196,9 +197,7 @@ def config_from_dict(data: dict[str, Any], base_dir: str | Path = ".") -> Monito
 
 def to_dict(cfg: MonitorConfig) -> dict[str, Any]:
     """The effective config as plain YAML types; ``config_from_dict(to_dict(c)) == c``."""
-    from companion._config_parse import dump_monitor
-
-    return dump_monitor(cfg)
+    return _dump_monitor(cfg)
 
 
 def to_yaml(cfg: MonitorConfig) -> str:
@@ -219,3 +218,64 @@ def _read_yaml(path: Path) -> Any:
         return yaml.safe_load(text)
     except yaml.YAMLError as exc:
         raise ConfigError(f"config file {str(path)!r}: invalid YAML ({exc})") from None
+
+
+def _plain(dc: Any) -> dict[str, Any]:
+    return {f.name: getattr(dc, f.name) for f in fields(dc)}
+
+
+def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
+    rw = cfg.runway
+    est = cfg.mavlink.estimator
+    if est is None:
+        from mavlink_io.decode import EstimatorMapping
+
+        est = EstimatorMapping()
+    return {
+        "version": 1,
+        "runway": {
+            "name": rw.name,
+            "threshold": {"lat_deg": rw.threshold_lat_deg, "lon_deg": rw.threshold_lon_deg},
+            "heading_deg": math.degrees(rw.heading_rad),
+            "length_m": rw.length_m,
+            "width_m": rw.width_m,
+            "elevation_m": rw.elevation_m,
+        },
+        "requirements": {
+            "cte": {
+                "enabled": cfg.cte.enabled,
+                "threshold_m": cfg.cte.threshold,
+                "model": cfg.cte.model,
+            },
+            "he": {
+                "enabled": cfg.he.enabled,
+                "threshold_deg": cfg.he.threshold,
+                "model": cfg.he.model,
+            },
+        },
+        "policy": _plain(cfg.policy),
+        "action": {"profile": cfg.action.profile.value, "action": cfg.action.action.value},
+        "control": {"mode": cfg.control.mode.value, "rate_hz": cfg.control.rate_hz},
+        "health": _plain(cfg.health),
+        "fusion": _plain(cfg.fusion),
+        "tracker": _plain(cfg.tracker),
+        "scenario": {
+            "cloud": cfg.scenario.cloud.name.lower(),
+            "period": "auto" if cfg.scenario.period is None else cfg.scenario.period.name.lower(),
+            "period_fallback": cfg.scenario.period_fallback.name.lower(),
+        },
+        "mavlink": {
+            "component_id": cfg.mavlink.component_id,
+            "signing_key": None
+            if cfg.mavlink.signing_key is None
+            else str(cfg.mavlink.signing_key),
+            "estimator": {
+                "transport": est.transport.value,
+                "cte_name": est.cte_name,
+                "he_name": est.he_name,
+                "debug_vect_name": est.debug_vect_name,
+                "he_unit": est.he_unit.value,
+                "source_system": est.source_system,
+            },
+        },
+    }

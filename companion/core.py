@@ -25,8 +25,6 @@ import math
 import time
 from collections.abc import Callable, Mapping
 
-import numpy as np
-
 from companion.config import ControlMode, MonitorConfig
 from companion.decisions import (
     ActionRequest,
@@ -34,7 +32,6 @@ from companion.decisions import (
     AlertKind,
     CycleResult,
     CycleTrigger,
-    Forecast,
     FusedState,
     HealthIssue,
     HealthReport,
@@ -47,16 +44,10 @@ from companion.decisions import (
 from companion.errors import ConfigError
 from companion.fusion import Fusion, HeadingSource
 from companion.health import HealthInputs, HealthMonitor
-from companion.policy import RequirementPolicy
 from companion.scenario import CloudCover
+from companion.slots import RequirementSlot
 from companion.tracker import EpisodeTracker, TrackerEvent
-from companion.windows import (
-    PAST_REAL_COLUMNS,
-    STATIC_CAT_NAMES,
-    STATIC_REAL_NAMES,
-    TARGET_COLUMNS,
-    History,
-)
+from companion.windows import History
 from mavlink_io.samples import (
     Attitude,
     EstimatorOutput,
@@ -66,56 +57,6 @@ from mavlink_io.samples import (
     SystemTime,
 )
 from models.api import Forecaster
-
-_CARDINALITY = {"period": 3, "cloud": 4}
-
-
-def check_spec(req: Requirement, forecaster: Forecaster, q: float) -> str | None:
-    """Why ``forecaster`` cannot serve ``req`` with the live inputs (None: it can)."""
-    spec = forecaster.spec
-    sch = spec.schema
-    if sch.target != req.target:
-        return f"target {sch.target!r} != {req.target!r}"
-    bad = [n for n in sch.past_real if n not in PAST_REAL_COLUMNS]
-    if bad:
-        return f"past_real {bad} not in {sorted(PAST_REAL_COLUMNS)}"
-    for name, card in zip(sch.static_cat, sch.static_cat_cardinality, strict=False):
-        if name not in STATIC_CAT_NAMES or _CARDINALITY[name] != card:
-            return f"static_cat {name!r} (cardinality {card}) unknown"
-    bad = [n for n in sch.static_real if n not in STATIC_REAL_NAMES]
-    if bad:
-        return f"static_real {bad} not in {list(STATIC_REAL_NAMES)}"
-    if not any(abs(level - q) < 1e-9 for level in spec.quantiles):
-        return f"quantile {q} not in model quantiles {list(spec.quantiles)}"
-    if not (spec.horizon >= 1 and spec.context_length >= 1 and spec.dt_s > 0):
-        return f"bad spec horizon={spec.horizon} k={spec.context_length} dt={spec.dt_s}"
-    return None
-
-
-class _Slot:
-    """Per-requirement wiring: forecaster, its input columns, policy, static arrays."""
-
-    def __init__(self, req: Requirement, cfg: MonitorConfig, f: Forecaster | None, why: str | None):
-        self.req = req
-        self.threshold = cfg.requirement(req).threshold
-        self.forecaster = f if why is None else None
-        self.mismatch = why
-        self.policy = RequirementPolicy(req, cfg.policy, cfg.action.acts)
-        if self.forecaster is not None:
-            spec = f.spec
-            sch = spec.schema
-            self.k = spec.context_length
-            self.dt = spec.dt_s
-            self.levels = tuple(spec.quantiles)
-            self.qi = next(
-                i for i, lv in enumerate(self.levels) if abs(lv - cfg.policy.quantile) < 1e-9
-            )
-            self.target_col = TARGET_COLUMNS[sch.target]
-            self.past_cols = tuple(PAST_REAL_COLUMNS[n] for n in sch.past_real)
-            self.cat_names = sch.static_cat
-            self.real_names = sch.static_real
-            self.static_cat = np.zeros(len(sch.static_cat), dtype=np.int64)
-            self.static_real = np.zeros(len(sch.static_real), dtype=np.float64)
 
 
 class MonitorCore:
@@ -146,7 +87,7 @@ class MonitorCore:
         self.fusion = Fusion(config.runway, config.fusion)
         self.tracker = EpisodeTracker(config.runway, config.tracker, config.scenario)
         self.health = HealthMonitor(config.health)
-        self._slots: list[_Slot] = []
+        self._slots: list[RequirementSlot] = []
         for req in config.enabled_requirements:
             f = forecasters.get(req)
             if f is None:
@@ -154,11 +95,10 @@ class MonitorCore:
                     f"requirements.{req.value}: enabled but no forecaster given "
                     f"(expected one for each of {[r.value for r in config.enabled_requirements]})"
                 )
-            self._slots.append(_Slot(req, config, f, check_spec(req, f, config.policy.quantile)))
+            self._slots.append(RequirementSlot(req, config, f))
         usable = [s for s in self._slots if s.forecaster is not None]
         span = max((s.k + 1) * s.dt for s in usable) if usable else 1.0
         self.history = History(span, min((s.dt for s in usable), default=1.0))
-        self._deadline_ns = int(config.health.forecaster_deadline_ms * 1e6)
         self._est_timeout_ns = int(config.health.estimator_timeout_s * 1e9)
         self._period_ns = int(round(1e9 / config.control.rate_hz))
         self._coast_ns = int(config.fusion.coast_s * 1e9)
@@ -177,9 +117,6 @@ class MonitorCore:
         self._est: EstimatorOutput | None = None
         self._est_invalid = 0
         self._last_est_invalid_ns: int | None = None
-        self._deadline_misses = 0
-        self._last_miss_ns: int | None = None
-        self._last_fc_error_ns: int | None = None
         self.last_vehicle = None  # latest VehicleState / GpsStatus / EkfStatus, for the driver
         self.last_gps = None
         self.last_ekf = None
@@ -278,7 +215,8 @@ class MonitorCore:
                     t, Severity.INFO, None, f"Taxi run {tracker.index} started", AlertKind.EPISODE
                 )
             )
-            self._fill_static()
+            for slot in self._slots:
+                slot.set_static(tracker.scenario)
         elif ev is TrackerEvent.ENDED:
             for slot in self._slots:
                 alerts.extend(slot.policy.end_episode(t))
@@ -312,7 +250,14 @@ class MonitorCore:
                 slot.req, actual, estimated, slot.threshold, abs(actual) - slot.threshold
             )
             metrics.append(metric)
-            fc, reason = self._forecast(slot, t, state.valid, est_fresh)
+            if not tracker.active:
+                fc, reason = None, NoForecastReason.NO_EPISODE
+            elif not state.valid:
+                fc, reason = None, NoForecastReason.NO_POSITION
+            elif not est_fresh:
+                fc, reason = None, NoForecastReason.NO_ESTIMATOR
+            else:
+                fc, reason = slot.run(self.history, t, self._clock_ns)
             if fc is not None:
                 forecasts.append(fc)
             decision, a, acts = slot.policy.step(t, fc, metric, reason)
@@ -332,78 +277,6 @@ class MonitorCore:
             state,
         )
 
-    def _fill_static(self) -> None:
-        sc = self.tracker.scenario
-        values = {
-            "period": int(sc.period),
-            "cloud": int(sc.cloud),
-            "start_cte_m": sc.start_cte_m,
-            "start_he_deg": math.degrees(sc.start_he_rad),
-        }
-        for slot in self._slots:
-            if slot.forecaster is None:
-                continue
-            for i, n in enumerate(slot.cat_names):
-                slot.static_cat[i] = values[n]
-            for i, n in enumerate(slot.real_names):
-                slot.static_real[i] = values[n]
-
-    def _forecast(self, slot: _Slot, t: int, valid: bool, est_fresh: bool):
-        if slot.forecaster is None:
-            return None, NoForecastReason.DISABLED
-        if not self.tracker.active:
-            return None, NoForecastReason.NO_EPISODE
-        if not valid:
-            return None, NoForecastReason.NO_POSITION
-        if not est_fresh:
-            return None, NoForecastReason.NO_ESTIMATOR
-        w = self.history.window(
-            t, slot.k, slot.dt, slot.target_col, slot.past_cols, slot.static_cat, slot.static_real
-        )
-        if w is None:
-            return None, NoForecastReason.WARMING_UP
-        t0 = self._clock_ns()
-        try:
-            q = np.asarray(slot.forecaster.predict(w), dtype=np.float64)
-        except Exception:  # an untrusted model must not take the monitor down; health says so
-            self._last_fc_error_ns = t
-            return None, NoForecastReason.FORECASTER_ERROR
-        latency = self._clock_ns() - t0
-        if latency > self._deadline_ns:
-            self._deadline_misses += 1
-            self._last_miss_ns = t
-        if (
-            q.ndim != 2
-            or q.shape[1] != len(slot.levels)
-            or q.shape[0] < 1
-            or not np.isfinite(q).all()
-        ):
-            self._last_fc_error_ns = t
-            return None, NoForecastReason.FORECASTER_ERROR
-        tail = q[:, slot.qi]
-        # h is a handful of steps: a Python scan beats three numpy reductions here.
-        tail_list = tail.tolist()
-        tail_max = max(tail_list)
-        ttb = (
-            next((i + 1) * slot.dt for i, v in enumerate(tail_list) if v >= 0.0)
-            if tail_max >= 0.0
-            else None
-        )
-        fc = Forecast(
-            slot.req,
-            t,
-            slot.dt,
-            slot.levels,
-            q,
-            self.config.policy.quantile,
-            tail,
-            tail_max,
-            tail_max >= 0.0,
-            ttb,
-            latency,
-        )
-        return fc, None
-
     def _health(self, t: int, state: FusedState):
         fu = self.fusion
         # A covariance blow-up while fixes keep arriving is divergence, not a dropout.
@@ -420,15 +293,15 @@ class MonitorCore:
             last_fusion_reset_ns=fu.last_reset_ns,
             last_gps_reject_ns=fu.last_reject_ns,
             fused_sd_exceeded=sd_exceeded,
-            last_deadline_miss_ns=self._last_miss_ns,
-            last_forecaster_error_ns=self._last_fc_error_ns,
+            last_deadline_miss_ns=_latest(s.last_miss_ns for s in self._slots),
+            last_forecaster_error_ns=_latest(s.last_error_ns for s in self._slots),
             schema_mismatch=mism,
             utc_needed_unknown=self._utc_needed(),
             all_requirements_unusable=all(s.forecaster is None for s in self._slots),
             gps_rejected=fu.rejected,
             estimator_invalid=self._est_invalid,
             fusion_resets=fu.resets,
-            deadline_misses=self._deadline_misses,
+            deadline_misses=sum(s.deadline_misses for s in self._slots),
         )
         detail = {HealthIssue.SCHEMA_MISMATCH: ",".join(mism)} if mism else None
         return self.health.evaluate(h, detail)
@@ -460,3 +333,12 @@ class MonitorCore:
             health=report,
             episode=self.tracker.info,
         )
+
+
+def _latest(times) -> int | None:
+    """Latest of optional ns times (None when all are None)."""
+    best = None
+    for t in times:
+        if t is not None and (best is None or t > best):
+            best = t
+    return best

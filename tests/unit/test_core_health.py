@@ -2,11 +2,19 @@
 
 from __future__ import annotations
 
+import pytest
 from core_synth import FakeForecaster, taxi_run
 
 from companion.config import HealthConfig, default_config
 from companion.core import MonitorCore
-from companion.decisions import AlertKind, HealthIssue, HealthState, Requirement, Severity
+from companion.decisions import (
+    AlertKind,
+    HealthIssue,
+    HealthState,
+    NoForecastReason,
+    Requirement,
+    Severity,
+)
 from companion.health import HealthInputs, HealthMonitor
 
 
@@ -102,3 +110,30 @@ def test_transient_issue_stays_raised_for_the_glitch_window_then_clears():
     assert [a.text for a in a1] == ["HEALTH forecaster over deadline"]
     assert a2 == () and changed and report.state is HealthState.OK
     assert [a.severity for a in a3] == [Severity.INFO]
+
+
+class _Broken(FakeForecaster):
+    def __init__(self, target, mode):
+        super().__init__(target)
+        self.mode = mode
+
+    def predict(self, window):
+        if self.mode == "raise":
+            raise RuntimeError("model blew up")
+        q = super().predict(window)
+        if self.mode == "nan":
+            q[0, 0] = float("nan")
+            return q
+        return q[:, :3]  # wrong number of quantiles
+
+
+@pytest.mark.parametrize("mode", ["raise", "nan", "shape"])
+def test_misbehaving_forecaster_is_contained_and_reported(mode):
+    fc = {Requirement.CTE: _Broken("cte", mode), Requirement.HE: FakeForecaster("he")}
+    core = MonitorCore(default_config(), fc, clock_ns=lambda: 0)
+    results = _run(core, taxi_run(duration_s=12.0, drift_start_s=None))
+    last = results[-1]
+    assert last.decision(Requirement.CTE).no_forecast is NoForecastReason.FORECASTER_ERROR
+    assert last.forecast(Requirement.HE) is not None
+    assert HealthIssue.FORECASTER_ERROR in last.health.issues
+    assert last.health.state is HealthState.DEGRADED
