@@ -1,7 +1,197 @@
-"""Subcommands this room contributes to the `companion` CLI (see companion/cli.py)."""
+"""This room's part of the `companion` CLI (see companion/cli.py).
+
+- ``companion --conn udp:14550 [--config configs/monitor.yaml] [--log out.jsonl]
+  [--record out.tlog] [--mcap out.mcap] [--no-action] ...``: the live monitor (top-level
+  options; no subcommand). Without ``--conn`` and without a subcommand: help, status 2.
+- ``companion demo [--seed S] [--speedup X] [--json] [--no-action] [--plot out.png]``: the
+  emulator and the monitor together on loopback, on a scenario that goes wrong.
+"""
+
+from __future__ import annotations
 
 import argparse
+import sys
 
 
 def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
-    """Register this room's subcommands on ``sub`` (top-level options on ``parser``)."""
+    """Register the live monitor's top-level options on ``parser`` and ``demo`` on ``sub``."""
+    live = parser.add_argument_group("live monitor (no subcommand)")
+    live.add_argument(
+        "--conn",
+        dest="live_conn",
+        metavar="CONN",
+        help="run the live monitor on this MAVLink link: udp:14550, udpin:HOST:PORT, "
+        "udpout:HOST:PORT, tcp:HOST:PORT, tcpin:PORT, /dev/ttyACM0:57600",
+    )
+    _common_monitor_options(live, prefix="live_")
+    live.add_argument(
+        "--log", dest="live_log", metavar="OUT.jsonl", help="JSONL log of every cycle"
+    )
+    live.add_argument("--record", dest="live_record", metavar="OUT.tlog", help="record a tlog")
+    live.add_argument("--mcap", dest="live_mcap", metavar="OUT.mcap", help="record raw MCAP")
+    live.add_argument(
+        "--sysid",
+        dest="live_sysid",
+        type=int,
+        metavar="ID",
+        help="autopilot system id (default: learn it)",
+    )
+    live.add_argument(
+        "--time-scale",
+        dest="live_time_scale",
+        metavar="X",
+        type=float,
+        default=1.0,
+        help="driver-clock seconds per wall second: set to the emulator's --speedup when "
+        "monitoring a faster-than-real-time simulation (1 with a real autopilot)",
+    )
+    live.add_argument(
+        "--max-seconds", dest="live_max_s", type=float, help="stop after this many wall seconds"
+    )
+    live.add_argument(
+        "--idle-exit",
+        dest="live_idle_s",
+        type=float,
+        metavar="S",
+        help="stop when nothing was received for S wall seconds (after the first packet)",
+    )
+    live.add_argument(
+        "--quiet", dest="live_quiet", action="store_true", help="no per-cycle lines, events only"
+    )
+    live.add_argument(
+        "--summary-json", dest="live_summary", metavar="OUT.json", help="write the run summary"
+    )
+    parser.set_defaults(func=lambda a: _live(a, parser))
+
+    d = sub.add_parser("demo", help="emulator + monitor on loopback, on a scenario that goes wrong")
+    d.add_argument(
+        "--seed", type=int, default=None, help="scenario seed (default: a violating one)"
+    )
+    d.add_argument("--speedup", type=float, default=None, help="simulated s per wall s (default 6)")
+    d.add_argument("--json", action="store_true", help="print the summary as one JSON object")
+    d.add_argument("--plot", metavar="OUT.png", help="plot file (default demo.png)")
+    d.add_argument(
+        "--profile",
+        choices=("ardupilot-plane", "ardupilot-rover"),
+        default=None,
+        help="autopilot the emulator imitates (default: the config's action profile)",
+    )
+    d.add_argument("--port", type=int, default=0, help="UDP port on 127.0.0.1 (default: free)")
+    d.add_argument("--log", metavar="OUT.jsonl", help="JSONL cycle log of the monitor")
+    d.add_argument("--duration", type=float, default=None, help="simulated seconds to run")
+    _common_monitor_options(d, prefix="")
+    d.set_defaults(func=_demo)
+
+
+def _common_monitor_options(p, prefix: str) -> None:
+    p.add_argument("--config", dest=prefix + "config", metavar="MONITOR.yaml", help="config file")
+    p.add_argument(
+        "--no-action",
+        dest=prefix + "no_action",
+        action="store_true",
+        help="warnings only: never send the configured mode command",
+    )
+    p.add_argument(
+        "--test-forecaster",
+        dest=prefix + "test_forecaster",
+        action="store_true",
+        help="use the analytic trend forecaster instead of the configured models "
+        "(plumbing tests only; not a trained model)",
+    )
+
+
+def _load_config(path: str | None):
+    from companion.config import default_config, load_config
+
+    return load_config(path) if path else default_config()
+
+
+def _live(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    if not args.live_conn:
+        parser.print_help(sys.stderr)
+        return 2
+    import json
+    import signal
+    from pathlib import Path
+
+    from companion.app import LiveMonitor, LiveOptions, format_cycle, load_forecasters
+    from companion.config import to_yaml
+
+    cfg = _load_config(args.live_config)
+    forecasters, names = load_forecasters(cfg, args.live_test_forecaster)
+    opts = LiveOptions(
+        conn=args.live_conn,
+        action_enabled=not args.live_no_action,
+        time_scale=args.live_time_scale,
+        system_id=args.live_sysid,
+        max_wall_s=args.live_max_s,
+        idle_exit_s=args.live_idle_s,
+        record_tlog=args.live_record,
+        record_mcap=args.live_mcap,
+    )
+    log = None
+    if args.live_log:
+        log_path = Path(args.live_log)
+        log_path.parent.mkdir(parents=True, exist_ok=True)
+        log_path.with_suffix(".config.yaml").write_text(to_yaml(cfg))
+        log = open(log_path, "w")  # noqa: SIM115 - closed below
+    quiet = args.live_quiet
+
+    def on_cycle(result, t_ns):
+        if not quiet or result.alerts or result.actions:
+            print(format_cycle(result, t_ns), flush=True)
+
+    def on_event(t_ns, kind, detail):
+        print(f"t={t_ns / 1e9:7.1f}s {kind.upper()}: {detail}", flush=True)
+
+    mon = LiveMonitor(cfg, forecasters, opts, log, on_cycle, on_event)
+    print(
+        "companion: models "
+        + ", ".join(f"{k}={v}" for k, v in names.items())
+        + f"; action {cfg.action.profile.value}/{cfg.action.action.value}"
+        + (" (disabled)" if args.live_no_action else ""),
+        flush=True,
+    )
+    handlers = {}
+    for sig in (signal.SIGTERM, signal.SIGINT):
+        handlers[sig] = signal.signal(sig, lambda signum, _f: mon.stop(signal.Signals(signum).name))
+    try:
+        summary = mon.run()
+    finally:
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
+        if log is not None:
+            log.close()
+    if args.live_summary:
+        d = summary.to_json_dict()
+        d["models"] = names
+        Path(args.live_summary).write_text(json.dumps(d, indent=1))
+    print(summary.line(), flush=True)
+    return 0
+
+
+def _demo(args: argparse.Namespace) -> int:
+    import json
+
+    from companion.demo import DemoOptions, run_demo
+
+    cfg = _load_config(args.config)
+    opts = DemoOptions(
+        seed=args.seed,
+        speedup=args.speedup,
+        action_enabled=not args.no_action,
+        profile=args.profile,
+        port=args.port,
+        plot=args.plot or "demo.png",
+        log=args.log,
+        duration_s=args.duration,
+        test_forecaster=args.test_forecaster,
+        live_lines=not args.json,
+    )
+    result = run_demo(cfg, opts)
+    if args.json:
+        print(json.dumps(result.to_json_dict()), flush=True)
+    else:
+        for line in result.summary_lines():
+            print(line, flush=True)
+    return 0
