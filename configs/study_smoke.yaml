@@ -1,14 +1,15 @@
-# Smoke study: the same code path as study_paper.yaml at toy scale (about 2 minutes on this
-# 2-core machine): 12 generated scenarios, 2 models, 2 windows, 2 candidates x 1 run of hp
+# Smoke study: the same code path as study_paper.yaml at toy scale (well under 2 minutes on
+# this 2-core machine): 20 generated scenarios, 2 models, 4 windows, 2 candidates x 1 run of hp
 # search, 2 repetitions, 1 epoch of tiny models on a subsample of the training windows.
+# 8 hp trials + 32 final trials. The numbers it produces test the plumbing, not the models.
 #   companion study --config configs/study_smoke.yaml --out /tmp/smoke
 name: smoke
 dataset:
-  generate: {scenarios: 12, seed: 3}
+  generate: {scenarios: 20, seed: 3}
 models: [seq2seq, mqcnn]
 targets: [cte, he]
 horizons: [3, 6]
-context_multipliers: [3]
+context_multipliers: [1, 3]
 reference: {h: 3, cm: 3}
 repetitions: 2
 seed: 1
@@ -17,7 +18,7 @@ training:
   preset: tiny
   epochs: 1
   patience: 1
-  max_train_windows: 1000
+  max_train_windows: 2000
   max_val_windows: 500
 hpsearch:
   strategy: random

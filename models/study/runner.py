@@ -166,6 +166,19 @@ def resolve_dataset(config: StudyConfig, out_dir: Path, config_dir: Path | None 
     return target
 
 
+def _gpus_per_task(config: StudyConfig, workers: int | None) -> float:
+    """GPU share a Ray task reserves: Ray hides GPUs from tasks that reserve none, so a study
+    that may use CUDA must ask; ``workers`` trials then share one GPU."""
+    if config.device == "cpu":
+        return 0.0
+    if config.device == "auto":
+        import torch
+
+        if not torch.cuda.is_available():
+            return 0.0
+    return 1.0 / max(1, workers or 1)
+
+
 def run_study(
     config: StudyConfig,
     out_dir: str | Path,
@@ -201,7 +214,7 @@ def run_study(
         device=config.device,
         latency_windows=config.latency_windows,
     )
-    be = make_backend(backend, workers, address, gpus_per_task=1 if config.device == "cuda" else 0)
+    be = make_backend(backend, workers, address, gpus_per_task=_gpus_per_task(config, workers))
     ran = 0
     try:
         dataset_arg = be.share_file(ds_path)

@@ -244,7 +244,7 @@ def rq4_section(rows, config: StudyConfig, out_dir: Path, plot: bool) -> list[st
     out = ["## RQ4: latency and memory", ""]
     out += [
         f"Measured on {', '.join(devices) or 'n/a'}. Model memory: parameter and buffer bytes "
-        "(on CUDA: allocated memory after loading minus before). Peak inference memory: growth "
+        "(what loading it onto a device allocates). Peak inference memory: growth "
         "over the baseline while forecasting the whole test part in batches (CPU: sampled RSS, "
         "approximate; CUDA: max allocated). Latency: one window at a time, as the monitor runs.",
         "",

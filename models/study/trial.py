@@ -1,9 +1,14 @@
 """One trial: train a forecaster with the trial's hyper-parameters, evaluate it, measure it.
 
-Stage ``hp`` trains on the training part and scores the validation part; stage ``final``
-trains on training + validation and scores the test part (rolling windows), then measures
-single-window latency, model memory and peak inference memory, and counts per-scenario
-confusion for ``explain``. Training and evaluation are the forecasters' own library functions
+Stage ``hp`` trains and scores the validation part (the model's own loss, the selection
+criterion, plus q-Risk); stage ``final`` scores the test part (rolling windows) with
+``models.evaluate``, then measures single-window latency, model memory and peak inference
+memory, and counts per-scenario confusion for ``explain``.
+
+Deviation from the paper, on purpose and visible: the paper refits the chosen candidate on
+training + validation; ``models.train.train`` fits on the training part with early stopping
+on validation and has no refit option yet, so every final run is fitted like the hp runs
+(with its own seed). When train() gains a refit option, ``build_train_config`` sets it. Training and evaluation are the forecasters' own library functions
 (``models.train.train``, ``models.evaluate.evaluate``): the study adds no metric of its own
 except the per-scenario breakdown, computed with the same rule (max over the horizon of the
 q-quantile >= 0 against max of the actual metric >= 0).
@@ -44,7 +49,6 @@ __all__ = [
 
 # Study hyper-parameter names that are TrainConfig fields; the others are ModelParams fields.
 TRAIN_FIELDS = ("lr", "grad_clip", "batch_size")
-PREDICT_CHUNK = 4096  # windows per predict_batch call when scoring a whole part
 
 
 @dataclass(frozen=True)
@@ -153,13 +157,8 @@ def build_train_config(trial: Trial, device: str):
 
 
 def _predict_all(forecaster, windows) -> np.ndarray:
-    """Forecast every window in chunks; shape (N, h, Q)."""
-    n = len(windows)
-    outs = [
-        forecaster.predict_batch(windows.batch(slice(i, min(i + PREDICT_CHUNK, n))))
-        for i in range(0, n, PREDICT_CHUNK)
-    ]
-    return np.concatenate(outs, axis=0) if outs else np.zeros((0, 0, 0))
+    """Forecast every window in one call, as ``models.evaluate`` does; shape (N, h, Q)."""
+    return forecaster.predict_batch(windows.batch())
 
 
 class _PeakRSS:
@@ -259,6 +258,7 @@ def execute_trial(trial: Trial, dataset_arg: Any, options: TrialOptions) -> Tria
     import torch
 
     from models.evaluate import evaluate
+    from models.metrics import q_risk
     from models.train import train
     from models.windowing import Part, make_windows
 
@@ -266,44 +266,88 @@ def execute_trial(trial: Trial, dataset_arg: Any, options: TrialOptions) -> Tria
     dataset = load_shared_dataset(dataset_arg, options.dataset_fingerprint)
     config = build_train_config(trial, options.device)
     final = trial.stage == "final"
-    t0 = time.perf_counter()
-    result = train(config, dataset, **train_part_kwargs(final))
-    train_s = time.perf_counter() - t0
+    # models.train fits on the train part with early stopping on validation; it has no
+    # train+validation refit yet, so the final stage uses the same fit (see the module notes).
+    result = train(config, dataset)
     forecaster = result.forecaster
-    part = Part.TEST if final else Part.VAL
-    report = evaluate(forecaster, dataset, **eval_part_kwargs(part)).to_json()
+    spec = forecaster.spec
 
     row: dict[str, Any] = {k: getattr(trial, k) for k in IDENTITY_COLUMNS if k != "trial_id"}
     row["trial_id"] = trial.trial_id
     row["hparams"] = json.dumps(dict(trial.hparams), sort_keys=True)
-    row["val_loss"] = _finite(result.best_val_loss)
-    for q in options.quantiles:
-        row[f"qrisk_{qkey(q)}"] = _finite(report["q_risk"].get(qkey(q)))
-    for q in violation_quantiles(options.quantiles):
-        v = report["violation"].get(qkey(q), {})
-        for m in ("tp", "fp", "fn", "precision", "recall", "f3"):
-            row[f"{m}_{qkey(q)}"] = _finite(v.get(m))
-    row["lead_time_s"] = _finite(report.get("lead_time_s"))
-    row["epochs_run"] = int(result.epochs_run)
-    row["train_s"] = train_s
-    row["device"] = str(getattr(forecaster, "device", options.device))
-
-    scenarios: list[dict] = []
-    windows = make_windows(dataset, forecaster.spec.schema, forecaster.spec.context_length,
-                           forecaster.spec.horizon, part)  # fmt: skip
-    row["n_windows"] = len(windows)
+    # Selection criterion: the model's own loss on the validation part at its best epoch.
+    row["val_loss"] = _finite(min(e.val_loss for e in result.history))
+    row["epochs_run"] = len(result.history)
+    row["train_s"] = float(result.train_seconds)
+    row["device"] = _device_of(forecaster)
     row["model_mb"] = model_memory_mb(forecaster)
+    scenarios: list[dict] = []
+    k, h = spec.context_length, spec.horizon
     if final:
-        with _PeakRSS() as peak:
-            pred = _predict_all(forecaster, windows)
-        row["peak_inference_mb"] = peak.peak_mb
-        scenarios = per_scenario_counts(windows, pred, dataset, forecaster.spec.quantiles)
+        _reseed(forecaster)
+        report = evaluate(forecaster, dataset, seed=trial.seed).to_dict()
+        for q in options.quantiles:
+            row[f"qrisk_{qkey(q)}"] = _finite(report["q_risk"].get(qkey(q)))
+        for q in violation_quantiles(options.quantiles):
+            v = report["violation"].get(qkey(q), {})
+            for m in ("tp", "fp", "fn", "precision", "recall", "f3"):
+                row[f"{m}_{qkey(q)}"] = _finite(v.get(m))
+        row["lead_time_s"] = _finite(report.get("lead_time_s"))
+        windows = make_windows(dataset, spec.schema, k, h, Part.TEST)
+        row["n_windows"] = len(windows)
+        # Same windows, same order, same noise stream as evaluate: the per-scenario counts sum
+        # to the report's totals (DeepAR included).
+        _reseed(forecaster)
+        pred, row["peak_inference_mb"] = _predict_measured(forecaster, windows)
+        scenarios = per_scenario_counts(windows, pred, dataset, spec.quantiles)
         row["latency_ms_mean"], row["latency_ms_p99"] = _latency_ms(
             forecaster, windows, options.latency_windows
         )
     else:
+        # Validation part: q-Risk with the study's metric, so hp_results.csv shows accuracy too.
+        windows = make_windows(dataset, spec.schema, k, h, Part.VAL)
+        row["n_windows"] = len(windows)
+        _reseed(forecaster)
+        pred = _predict_all(forecaster, windows)
+        for i, q in enumerate(spec.quantiles):
+            if q in options.quantiles:
+                row[f"qrisk_{qkey(q)}"] = _finite(q_risk(windows.y_future, pred[:, :, i], q))
         row["peak_inference_mb"] = row["latency_ms_mean"] = row["latency_ms_p99"] = math.nan
     return TrialResult(trial.trial_id, trial.fingerprint(), row, tuple(scenarios))
+
+
+def _reseed(forecaster) -> None:
+    """Restart the noise stream of a ``TorchForecaster`` (only DeepAR draws from it)."""
+    forecaster.reseed()
+
+
+def _device_of(forecaster) -> str:
+    import torch
+
+    p = next(forecaster.module.parameters(), None)
+    if p is not None and p.device.type == "cuda":
+        return f"cuda:{torch.cuda.get_device_name(p.device)}"
+    import platform
+
+    return f"cpu:{platform.processor() or platform.machine()}:1-thread"
+
+
+def _predict_measured(forecaster, windows) -> tuple[np.ndarray, float]:
+    """Forecast the whole part; peak memory growth during it, MB (CUDA: max allocated over
+    the value before; CPU: sampled RSS growth, approximate)."""
+    import torch
+
+    p = next(forecaster.module.parameters(), None)
+    if p is not None and p.device.type == "cuda":
+        torch.cuda.synchronize(p.device)
+        base = torch.cuda.memory_allocated(p.device)
+        torch.cuda.reset_peak_memory_stats(p.device)
+        pred = _predict_all(forecaster, windows)
+        torch.cuda.synchronize(p.device)
+        return pred, (torch.cuda.max_memory_allocated(p.device) - base) / 2**20
+    with _PeakRSS() as peak:
+        pred = _predict_all(forecaster, windows)
+    return pred, peak.peak_mb
 
 
 def model_memory_mb(forecaster) -> float:
@@ -312,13 +356,3 @@ def model_memory_mb(forecaster) -> float:
     n = sum(p.numel() * p.element_size() for p in module.parameters())
     n += sum(b.numel() * b.element_size() for b in module.buffers())
     return n / 2**20
-
-
-def train_part_kwargs(final: bool) -> dict:
-    """Keyword arguments of ``models.train.train`` selecting the training data."""
-    return {}
-
-
-def eval_part_kwargs(part) -> dict:
-    """Keyword arguments of ``models.evaluate.evaluate`` selecting the scored part."""
-    return {}
