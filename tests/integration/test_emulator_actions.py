@@ -91,3 +91,26 @@ def test_command_for_another_system_is_ignored():
     finally:
         emu.close()
         comp.close()
+
+
+def test_same_seed_gives_the_same_run_and_matches_the_offline_world():
+    from sim.world import TaxiWorld
+
+    runs = []
+    for _ in range(2):
+        emu = Emulator(f"udpout:127.0.0.1:{free_udp_port()}", EmulatorConfig(seed=21))
+        try:
+            _step_for(emu, 20.0)
+            runs.append(
+                (float(emu.world.cte_m[0]), float(emu.world.he_rad[0]), emu.telemetry.boot_ms())
+            )
+        finally:
+            emu.close()
+    assert runs[0] == runs[1]
+    # the same world the offline `companion sim --seed 21` simulates, bit for bit
+    from sim.episode import make_scenario
+
+    world = TaxiWorld([make_scenario(21)], seed=21, indices=[0])
+    for _ in range(400):
+        world.step()
+    assert (float(world.cte_m[0]), float(world.he_rad[0])) == runs[0][:2]

@@ -149,3 +149,30 @@ def test_configured_system_id_still_rejects_a_gcs_heartbeat_on_that_system():
     (state,) = d.decode(_hb(), 3)
     assert (state.system_id, state.component_id) == (1, 1)
     assert d.stats.foreign_heartbeats == 2
+
+
+def test_random_bytes_and_truncated_packets_never_raise_and_good_packets_survive():
+    import random
+
+    rng = random.Random(1234)
+    d = Decoder()
+    good = encode(AP, _gpi(471968900, -1193326000))
+    stream = bytearray()
+    n_good = 0
+    for _ in range(300):
+        r = rng.random()
+        if r < 0.4:
+            stream += bytes(rng.randrange(256) for _ in range(rng.randrange(1, 40)))
+        elif r < 0.6:
+            stream += good[: rng.randrange(1, len(good))]  # truncated
+        else:
+            stream += good
+            n_good += 1
+    out = []
+    for i in range(0, len(stream), 17):  # arbitrary read sizes
+        out.extend(d.decode_bytes(bytes(stream[i : i + 17]), i))
+    s = d.stats
+    assert s.bad_data > 0
+    # corrupt input may swallow a neighbour, never more than that
+    assert n_good * 0.5 < len(out) <= n_good
+    assert all(isinstance(o, PositionFix) and o.lat_deg == pytest.approx(47.19689) for o in out)
