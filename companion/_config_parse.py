@@ -253,7 +253,7 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
             "debounce_cycles": _CYCLES,
             "hysteresis_cycles": _CYCLES,
             "cooldown_s": (0.0, None, False),
-            "escalate_after_cycles": _CYCLES,
+            "escalate_after_s": (0.0, None, False),
             "escalate_within_s": (0.0, None, False),
         },
     )

@@ -70,7 +70,7 @@ class PolicyConfig:
     hysteresis_cycles: int = 5  # consecutive clear cycles before INFO "clear"
     cooldown_s: float = 10.0  # min time between two WARNINGs of one requirement
     escalate: bool = True
-    escalate_after_cycles: int = 15  # WARNING persisting this long -> CRITICAL + action
+    escalate_after_s: float = 1.0  # WARNING persisting this long (s) -> CRITICAL + action
     escalate_within_s: float = 1.0  # breach predicted within this time -> CRITICAL at once
     escalate_on_violation: bool = True  # an actual violation while warned -> CRITICAL
 

@@ -7,7 +7,7 @@ Forecast says so). Then, per requirement:
   forecast is not an alarm);
 - WARNING text says what, when and how sure: ``"CTE breach in 2s q99.5 +0.8m"``;
 - escalation to CRITICAL with an ActionRequest when the prediction persists
-  ``escalate_after_cycles`` after the warning, when the breach is predicted within
+  ``escalate_after_s`` seconds after the warning, when the breach is predicted within
   ``escalate_within_s``, or when the requirement is actually violated while warned; once per
   warning (the action is not re-requested every cycle);
 - hysteresis: INFO "clear" only after ``hysteresis_cycles`` consecutive non-predicted cycles;
@@ -57,6 +57,8 @@ class RequirementPolicy:
         self.cfg = cfg
         self.act = act and cfg.escalate
         self._cooldown_ns = int(cfg.cooldown_s * 1e9)
+        self._persist_ns = int(cfg.escalate_after_s * 1e9)
+        self.warned_since_ns: int | None = None  # when the current WARNING state began
         self.state = PolicyState.NOMINAL
         self.predicted_cycles = 0
         self.clear_cycles = 0
@@ -82,7 +84,7 @@ class RequirementPolicy:
             else:
                 self.warned_cycles += 1
                 if self.state is PolicyState.WARNING:
-                    why = self._escalation_reason(forecast, metric)
+                    why = self._escalation_reason(t_ns, forecast, metric)
                     if why:
                         alerts, actions = self._escalate(t_ns, forecast, why)
         else:
@@ -110,7 +112,7 @@ class RequirementPolicy:
         return self._clear(t_ns, f"{self.req.label} clear: run ended")
 
     # -- transitions ------------------------------------------------------------------------------
-    def _escalation_reason(self, f: Forecast, m: Metric) -> str | None:
+    def _escalation_reason(self, t_ns: int, f: Forecast, m: Metric) -> str | None:
         c = self.cfg
         if not c.escalate:
             return None
@@ -118,15 +120,16 @@ class RequirementPolicy:
             return "violated"
         if f.time_to_breach_s is not None and f.time_to_breach_s <= c.escalate_within_s:
             return "imminent"
-        if self.warned_cycles >= c.escalate_after_cycles:
+        if self.warned_since_ns is not None and t_ns - self.warned_since_ns >= self._persist_ns:
             return "persists"
         return None
 
     def _warn(self, t_ns: int, f: Forecast, m: Metric):
         self.state = PolicyState.WARNING
         self.warned_cycles = 0
+        self.warned_since_ns = t_ns
         self.clear_cycles = 0
-        why = self._escalation_reason(f, m)
+        why = self._escalation_reason(t_ns, f, m)
         if why:  # imminent already: one CRITICAL instead of a WARNING then a CRITICAL
             return self._escalate(t_ns, f, why)
         if self.last_warning_ns is not None and t_ns - self.last_warning_ns < self._cooldown_ns:
@@ -158,6 +161,7 @@ class RequirementPolicy:
         self.state = PolicyState.NOMINAL
         self.clear_cycles = 0
         self.warned_cycles = 0
+        self.warned_since_ns = None
         self._announced = False
         if not announced:
             return ()

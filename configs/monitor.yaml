@@ -21,7 +21,7 @@ policy:
   hysteresis_cycles: 5        # consecutive clear cycles before INFO "clear"
   cooldown_s: 10.0            # at most one WARNING per requirement in this time
   escalate: true              # escalate to CRITICAL + the action below
-  escalate_after_cycles: 15   # ... when the prediction persists this many cycles
+  escalate_after_s: 1.0       # ... when the prediction persists this long after the WARNING
   escalate_within_s: 1.0      # ... or at once when the breach is predicted this soon
   escalate_on_violation: true # ... or when a violation is actually happening while warned
 

@@ -57,12 +57,14 @@ def taxi_run(
     glitch_m: float = 40.0,
     nan_estimates_at_s: tuple[float, ...] = (),
     estimator_silent: tuple[float, float] | None = None,
+    est_every: int = 1,
 ):
     """Samples of one run down KMWH 04 in time order: PositionFix + Attitude + EstimatorOutput
     at ``hz`` and SystemTime at 1 Hz. cte drifts left at ``drift_mps`` from ``drift_start_s``
     (violation, |cte| >= 5 m, at drift_start + 5/drift_mps). Faults: a position ``dropout``
     (start, end) s, GPS ``glitch_at_s`` (fixes moved ``glitch_m`` sideways), NaN estimates,
-    an estimator silence window."""
+    an estimator silence window. The estimator publishes every ``est_every``-th tick (the
+    emulator's 1 s control period is ``est_every=hz``)."""
     rng = np.random.default_rng(seed)
     rw = KMWH_04
     s, c = math.sin(rw.heading_rad), math.cos(rw.heading_rad)
@@ -87,7 +89,7 @@ def taxi_run(
             out.append(Attitude(tn + 1000, 0.0, 0.0, rw.heading_rad, 0.0, tn // 10**6))
         silent = estimator_silent is not None and estimator_silent[0] <= t < estimator_silent[1]
         noise = float(rng.normal(0.0, est_noise_m))
-        if not silent:
+        if not silent and i % est_every == 0:
             if any(abs(t - x) < 0.5 / hz for x in nan_estimates_at_s):
                 out.append(EstimatorOutput(tn + 2000, math.nan, 0.0))
             else:

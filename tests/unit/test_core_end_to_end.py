@@ -54,6 +54,15 @@ def test_warning_precedes_violation_by_at_least_one_second():
     assert len(first.text) <= 50
 
 
+def test_one_hz_estimator_still_warns_at_least_one_second_ahead():
+    results = _run(_core(), taxi_run(est_every=10))
+    assert len(results) == 40  # one cycle per estimator output
+    first = next(a for a in _alerts(results) if a.kind is AlertKind.PREDICTED_VIOLATION)
+    assert violation_time_s() - first.t_ns / 1e9 >= 1.0
+    actions = [a for r in results for a in r.actions]
+    assert len(actions) == 1 and actions[0].t_ns / 1e9 < violation_time_s()
+
+
 def test_escalation_requests_the_action_once_before_the_violation():
     results = _run(_core(), taxi_run())
     actions = [a for r in results for a in r.actions]

@@ -100,7 +100,7 @@ def test_cooldown_suppresses_repeated_warnings_and_their_clears():
 
 
 def test_persisting_prediction_escalates_once_with_an_action():
-    p = _policy(debounce_cycles=1, escalate_after_cycles=5, escalate_within_s=0.0)
+    p = _policy(debounce_cycles=1, escalate_after_s=0.5, escalate_within_s=0.0)
     alerts, actions, d = _drive(p, [BREACH] * 20)
     assert [a.severity for a in alerts] == [Severity.WARNING, Severity.CRITICAL]
     assert alerts[1].t_ns == 5 * NS and alerts[1].text.endswith("persists")
@@ -117,7 +117,7 @@ def test_imminent_breach_escalates_at_once_in_one_message():
 
 
 def test_actual_violation_while_warned_escalates():
-    p = _policy(debounce_cycles=1, escalate_after_cycles=100, escalate_within_s=0.0)
+    p = _policy(debounce_cycles=1, escalate_after_s=100.0, escalate_within_s=0.0)
     _drive(p, [BREACH])
     alerts, actions, _ = _drive(p, [BREACH], y=0.3, t0=NS)
     assert alerts[0].text.endswith("violated") and actions
