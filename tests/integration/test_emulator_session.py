@@ -106,3 +106,25 @@ def test_blocking_run_command_accepts_and_raises_naming_command_and_result():
     assert not thread.is_alive()
     assert seen  # telemetry kept flowing to the caller while waiting
     assert not emu.armed
+
+
+def test_signed_session_packets_carry_a_signature_and_reach_the_autopilot(tmp_path):
+    from mavlink_io.tlog import read_tlog
+
+    port = free_udp_port()
+    log = tmp_path / "signed.tlog"
+    emu = Emulator(f"udpout:127.0.0.1:{port}", EmulatorConfig(seed=1), record=str(log))
+    session = MavlinkSession(SessionConfig(f"udpin:127.0.0.1:{port}", signing_key=bytes(range(32))))
+    try:
+        for i in range(40):
+            emu.step()
+            session.poll(0.002)
+            if i == 20:
+                session.send_statustext("signed hello", Severity.INFO)
+    finally:
+        emu.close()
+        session.close()
+    assert [t.text for t in emu.received_texts] == ["signed hello"]
+    with open(log, "rb") as f:
+        ours = [p for _, p in read_tlog(f) if p.src_component == 191]
+    assert ours and all(p.raw[2] & 0x01 for p in ours)  # incompat flag: signed
