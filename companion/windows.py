@@ -143,7 +143,9 @@ class History:
             return None
         grid_vals = self._resample(t, k, dt_s, start, n)
         y = grid_vals[target_col].copy()
-        past = grid_vals[list(past_cols)].T.copy()
+        past = np.empty((k, len(past_cols)))
+        for j, c in enumerate(past_cols):
+            past[:, j] = grid_vals[c]
         return Window(y, past, static_cat, static_real)
 
     def _resample(self, t: float, k: int, dt_s: float, start: int, n: int) -> np.ndarray:
