@@ -136,7 +136,14 @@ class RayBackend:
             while pending:
                 done, pending = ray.wait(pending, num_returns=1)
                 for ref in done:
-                    yield refs[ref], ray.get(ref)
+                    try:
+                        value = ray.get(ref)
+                    except ray.exceptions.RayTaskError as exc:
+                        # Re-raise the task's own error (one clear line), not Ray's wrapper.
+                        if isinstance(exc.cause, Exception):
+                            raise exc.cause from None
+                        raise
+                    yield refs[ref], value
         finally:
             for ref in pending:
                 ray.cancel(ref, force=True)

@@ -117,6 +117,24 @@ def _pairs_block(rows, models, target, h, cm, cols: Sequence[tuple[str, str]]) -
     return body
 
 
+def _published(metric: str, target: str, models, cols, digits: int, half_digits: int) -> list[str]:
+    """The paper's table for ``metric`` beside ours (its window and 30 runs), if it has one."""
+    from models.study import published
+
+    body = []
+    for m in models:
+        pub = published.PUBLISHED.get((metric, target, m))
+        if pub is None:
+            continue
+        cells = [pub.get(c.removeprefix("q=")) for c, _ in cols]
+        body.append([NAMES[m], *[_fmt(*v, digits, half_digits) if v else "n/a" for v in cells]])
+    if not body:
+        return []
+    h, cm = published.WINDOW
+    note = f"Published (paper, h={h}, cm={cm}, {published.REPETITIONS} runs):"
+    return [note, "", *_table(["Model", *[c for c, _ in cols]], body)]
+
+
 def _num(x: float, fmt: str) -> str:
     return "n/a" if math.isnan(x) else fmt.format(x)
 
@@ -175,6 +193,7 @@ def rq1_rq2_sections(rows, config: StudyConfig, quantiles: Sequence[float]) -> l
         out += [f"### ACT_{t}", ""]
         body = _metric_block(rows, models, t, h, cm, qcols, 3, 4, lower=True)
         out += _table(["Model", *[c for c, _ in qcols]], body)
+        out += _published("qrisk", t, models, qcols, 3, 4)
     out += ["### RQ1 statistics: Mann-Whitney U p and Vargha-Delaney A12 of q-Risk", ""]
     out += [
         "A12 is P(q-Risk of A > q-Risk of B); above 0.71 means B is better with a large effect.",
@@ -197,6 +216,7 @@ def rq1_rq2_sections(rows, config: StudyConfig, quantiles: Sequence[float]) -> l
             body = _metric_block(rows, models, t, h, cm, cols, digits, half_digits, lower)
             out += [f"{metric.upper() if len(metric) == 2 else metric.capitalize()}", ""]
             out += _table(["Model", *[c for c, _ in cols]], body)
+            out += _published(metric, t, models, cols, digits, half_digits)
     out += ["### RQ2 statistics: Mann-Whitney U p and Vargha-Delaney A12 of F3", ""]
     out += ["A12 is P(F3 of A > F3 of B).", ""]
     fcols = [(f"q={qkey(q)}", f"f3_{qkey(q)}") for q in vq]

@@ -254,7 +254,23 @@ def _finite(x: Any) -> float:
 
 
 def execute_trial(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResult:
-    """Train, evaluate and measure one trial; deterministic in everything but MEASURED_COLUMNS."""
+    """Train, evaluate and measure one trial; deterministic in everything but MEASURED_COLUMNS.
+
+    A model error (e.g. a window longer than the dataset's episodes) becomes a TrialError that
+    names the trial; finished trials stay on disk, so fixing the config and rerunning resumes.
+    """
+    from models.errors import ModelError
+    from models.study.errors import StudyError, TrialError
+
+    try:
+        return _execute(trial, dataset_arg, options)
+    except StudyError:
+        raise
+    except ModelError as exc:
+        raise TrialError(f"trial {trial.trial_id}: {exc}") from None
+
+
+def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResult:
     import torch
 
     from models.evaluate import evaluate

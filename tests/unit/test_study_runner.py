@@ -158,6 +158,7 @@ def test_tables_have_the_studys_sections_and_bold_the_best(tmp_path, ds):
     assert tft.count("**") == 14 and "**" not in mq
     assert "| MQCNN | TFT |" in md  # every pair, in the paper's order
     assert " ± " in tft
+    assert "Published (paper, h=3, cm=3, 30 runs)" in rq1
 
 
 def test_cli_study_and_explain(tmp_path, ds, capsys, monkeypatch):
@@ -182,3 +183,26 @@ def test_cli_user_mistakes_are_one_line_and_status_2(tmp_path, capsys):
     assert err.count("\n") == 1 and "study config not found" in err
     assert main(["explain", "--results", str(tmp_path)]) == 2
     assert "per_scenario.csv" in capsys.readouterr().err
+
+
+def test_a_trial_that_cannot_train_is_an_error_naming_the_trial(tmp_path, ds, capsys):
+    import yaml
+
+    cfg = _config(ds, models=["seq2seq"], targets=["cte"], horizons=[12], context_multipliers=[9],
+                  reference={"h": 12, "cm": 9}, hpsearch={"strategy": "none"})  # fmt: skip
+    cfg_path = tmp_path / "study.yaml"
+    cfg_path.write_text(yaml.safe_dump(cfg.source))
+    code = main(["study", "--config", str(cfg_path), "--out", str(tmp_path / "o"), "--no-progress"])
+    err = capsys.readouterr().err
+    assert code == 2 and err.count("\n") == 1
+    assert "trial final-seq2seq-cte-h12-cm9-best-r0" in err and "too short" in err
+
+
+def test_published_tables_match_the_papers_headline_numbers():
+    from models.study.published import PUBLISHED
+
+    # DESIGN.md: TFT, h=3, cm=3: F3 0.994 (cte, q=0.975) and 0.785 (he, q=0.975)
+    assert PUBLISHED[("f3", "cte", "tft")]["0.975"] == (0.994, 0.0001)
+    assert PUBLISHED[("f3", "he", "tft")]["0.975"] == (0.785, 0.0064)
+    assert PUBLISHED[("qrisk", "he", "deepar")]["0.005"] == (0.041, 0.0022)
+    assert len(PUBLISHED) == 2 * 4 * 6
