@@ -96,7 +96,9 @@ class ControlConfig:
 @dataclass(frozen=True)
 class HealthConfig:
     telemetry_timeout_s: float = 1.0  # no PositionFix for this long -> TELEMETRY_STALE
-    estimator_timeout_s: float = 1.0  # no EstimatorOutput for this long -> ESTIMATOR_SILENT
+    # No EstimatorOutput for this long -> ESTIMATOR_SILENT. Above 2 periods of a 1 Hz estimator
+    # (the emulator's rate) so one late or lost output does not flap the health state.
+    estimator_timeout_s: float = 2.5
     forecaster_deadline_ms: float = 20.0  # one requirement's predict() over this -> DEADLINE
     glitch_window_s: float = 5.0  # GPS_GLITCH shown while a rejection is this recent
 

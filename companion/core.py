@@ -287,7 +287,7 @@ class MonitorCore:
         h = HealthInputs(
             t_ns=t,
             start_ns=self._start_ns if self._start_ns is not None else t,
-            last_fix_ns=fu.last_fix_ns,
+            last_fix_ns=fu.last_rx_ns,
             last_estimator_ns=self._est.t_ns if self._est is not None else None,
             last_estimator_invalid_ns=self._last_est_invalid_ns,
             last_fusion_reset_ns=fu.last_reset_ns,

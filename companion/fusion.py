@@ -188,6 +188,7 @@ class Fusion:
         self.along_rate_mps = 0.0
         self.speed_mps = math.nan
         self._fix_t_ns: int | None = None
+        self._rx_ns: int | None = None
         self.last_outcome: FixOutcome | None = None
 
     # -- counters for health ------------------------------------------------------------------
@@ -206,6 +207,12 @@ class Fusion:
     @property
     def last_reset_ns(self) -> int | None:
         return _latest(self._lat.last_reset_ns, self._hdg.last_reset_ns)
+
+    @property
+    def last_rx_ns(self) -> int | None:
+        """Time of the last usable position fix received, accepted or gated out (telemetry
+        is flowing even while a glitch is being rejected)."""
+        return self._rx_ns
 
     @property
     def last_fix_ns(self) -> int | None:
@@ -230,6 +237,8 @@ class Fusion:
         z[1, 0] = s * vn_mps - c * ve_mps  # d(cte)/dt: cte = -c*e + s*n
         out = self._lat.step(t_ns, z, self._P0_lat)
         self.last_outcome = out
+        if out is not FixOutcome.IGNORED:
+            self._rx_ns = t_ns
         if out is not FixOutcome.IGNORED and out is not FixOutcome.REJECTED:
             self.along_m = float(along)
             self.along_rate_mps = s * ve_mps + c * vn_mps

@@ -45,7 +45,7 @@ class HealthInputs:
 
     t_ns: int
     start_ns: int  # first time the core saw anything: staleness counts from here
-    last_fix_ns: int | None
+    last_fix_ns: int | None  # last position fix received (accepted or gated)
     last_estimator_ns: int | None
     last_estimator_invalid_ns: int | None
     last_fusion_reset_ns: int | None

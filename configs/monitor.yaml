@@ -36,7 +36,7 @@ control:
 
 health:
   telemetry_timeout_s: 1.0    # no GLOBAL_POSITION_INT this long -> telemetry stale
-  estimator_timeout_s: 1.0    # no estimator output this long -> estimator silent
+  estimator_timeout_s: 2.5    # no estimator output this long -> estimator silent (> 2 periods at 1 Hz)
   forecaster_deadline_ms: 20.0
   glitch_window_s: 5.0
 

@@ -76,10 +76,20 @@ def test_poll_between_cycles_does_not_flap_health():
     assert flips == []
 
 
+def test_one_hz_estimator_with_polls_between_outputs_does_not_flap():
+    core = _core()
+    flips = []
+    for s in taxi_run(drift_start_s=None, duration_s=20.0, est_every=10):
+        core.feed(s)
+        if (r := core.poll(s.t_ns + 150_000_000)) is not None:  # up to 1.05 s after an output
+            flips.append(r)
+    assert flips == []
+
+
 def test_stale_telemetry_before_any_fix_is_blind():
     core = _core()
     core.poll(0)
-    r = core.poll(int(1.5e9))
+    r = core.poll(int(3e9))
     assert r is not None and r.health.state is HealthState.BLIND
     assert {HealthIssue.TELEMETRY_STALE, HealthIssue.ESTIMATOR_SILENT} <= set(r.health.issues)
 
