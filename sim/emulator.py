@@ -27,7 +27,7 @@ from collections.abc import Callable, Sequence
 import numpy as np
 
 from mavlink_io import messages as m
-from mavlink_io.commands import MavCmd, MavResult
+from mavlink_io.commands import ARM_FORCE_MAGIC, MavCmd, MavResult
 from mavlink_io.connection import MavlinkLink
 from mavlink_io.errors import MavlinkIOError
 from mavlink_io.profiles import profile_info
@@ -340,6 +340,10 @@ class Emulator:
             return MavResult.ACCEPTED
         if c.command == MavCmd.COMPONENT_ARM_DISARM:
             arm = c.params[0] >= 0.5
+            limit = self.config.refuse_disarm_above_mps
+            forced = c.params[1] == ARM_FORCE_MAGIC
+            if not arm and not forced and limit is not None and float(w.speed_mps[0]) > limit:
+                return MavResult.FAILED  # "thinks it is flying", as ArduPilot Plane answers
             if arm != self.armed:
                 self.armed = arm
                 self._event("arm" if arm else "disarm", "throttle cut, braking" if not arm else "")

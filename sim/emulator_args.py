@@ -85,6 +85,14 @@ def add_emulator_run_arguments(p: argparse.ArgumentParser) -> None:
         action="store_true",
         help="answer SET_MESSAGE_INTERVAL with UNSUPPORTED (old firmware: REQUEST_DATA_STREAM only)",
     )
+    p.add_argument(
+        "--refuse-disarm-above",
+        type=_non_negative,
+        default=None,
+        metavar="MPS",
+        help="refuse an unforced disarm (FAILED) above this ground speed, as Plane does while "
+        "it thinks it is flying (default: always accept)",
+    )
     f = p.add_argument_group("fault injection")
     f.add_argument(
         "--gps-dropout",

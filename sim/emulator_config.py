@@ -33,6 +33,8 @@ class EmulatorConfig:
     linger_s: float = 3.0  # simulated seconds of telemetry after the run ended
     pilot_reaction_s: float = 1.0
     message_interval_supported: bool = True
+    # Plane refuses an unforced disarm while it thinks it is flying; None: never refuse.
+    refuse_disarm_above_mps: float | None = None
     system_id: int = 1
     component_id: int = 1
     mapping: EstimatorMapping = field(default_factory=EstimatorMapping)
@@ -104,5 +106,6 @@ def config_from_args(args) -> EmulatorConfig:
         duration_s=args.duration,
         pilot_reaction_s=args.pilot_reaction,
         message_interval_supported=not args.no_message_interval,
+        refuse_disarm_above_mps=getattr(args, "refuse_disarm_above", None),
         faults=faults,
     )

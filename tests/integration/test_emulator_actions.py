@@ -114,3 +114,19 @@ def test_same_seed_gives_the_same_run_and_matches_the_offline_world():
     for _ in range(400):
         world.step()
     assert (float(world.cte_m[0]), float(world.he_rad[0])) == runs[0][:2]
+
+
+def test_plane_refuses_unforced_disarm_while_moving_but_accepts_a_forced_one():
+    emu, comp = _pair(AutopilotProfile.ARDUPILOT_PLANE, refuse_disarm_above_mps=3.0)
+    try:
+        comp.send(arm_disarm_command(1, 1, arm=False))
+        _step_for(emu, 0.2)
+        assert [(a.command, a.result) for a in _acks(comp)] == [(400, 4)]  # FAILED
+        assert emu.armed
+        comp.send(arm_disarm_command(1, 1, arm=False, force=True))
+        _step_for(emu, 0.2)
+        assert [(a.command, a.result) for a in _acks(comp)] == [(400, 0)]
+        assert not emu.armed
+    finally:
+        emu.close()
+        comp.close()
