@@ -2,10 +2,8 @@
 
 The same :class:`companion.core.MonitorCore` as the live app, given the same samples in the same
 order with the same ``t_ns``; only the clock differs (log time instead of the monotonic clock)
-and actions are recorded instead of sent. One driver step per sample, as the live loop does:
-
-    core.poll(t)        # time advances to the sample's receive time (health, fixed-rate cycles)
-    core.feed(sample)   # the sample; a control cycle when it is a new estimator output
+and actions are recorded instead of sent. The samples received at one time are fed, then the
+core is polled at that time (health, fixed-rate cycles), in the live loop's order (``drive``).
 
 Forecaster latency is measured with a fixed clock (``clock_ns=lambda: 0``) so a replay does not
 depend on the machine: two runs give identical output, and no forecast-deadline health issue
@@ -64,9 +62,12 @@ def drive(
     on_sample: Callable[[Sample], None] | None = None,
     speed: float | None = None,
 ) -> list[CycleResult]:
-    """Feed ``samples`` to ``core`` (poll at the sample time, then feed). Returns the cycles.
+    """Feed ``samples`` to ``core`` the way the live loop does; returns every CycleResult.
 
-    ``speed``: None = as fast as possible; X > 0 = X times real time (sleeps between samples).
+    The live loop (companion.app) decodes and feeds what one receive call returned, then polls
+    the core at that time. A log keeps the receive time of every packet, so here the samples
+    that share one log time are fed, then ``poll(t)`` runs; a log stamped per packet gives a
+    feed and a poll per packet. ``speed``: None = as fast as possible; X > 0 = X times real time.
     """
     if speed is not None and not speed > 0:
         raise ReplayError(f"--speed {speed}: expected a positive real-time factor")
@@ -75,8 +76,14 @@ def drive(
     poll, feed = core.poll, core.feed
     t0_log: int | None = None
     t0_wall = time.perf_counter()
+    prev: int | None = None
     for s in samples:
         t = s.t_ns
+        if prev is not None and t != prev:
+            r = poll(prev)
+            if r is not None:
+                append(r)
+        prev = t
         if speed is not None:
             if t0_log is None:
                 t0_log = t
@@ -85,10 +92,11 @@ def drive(
                 time.sleep(ahead)
         if on_sample is not None:
             on_sample(s)
-        r = poll(t)
+        r = feed(s)
         if r is not None:
             append(r)
-        r = feed(s)
+    if prev is not None:
+        r = poll(prev)
         if r is not None:
             append(r)
     return cycles

@@ -11,8 +11,8 @@ Two layouts are understood (MAVLINK.md: no registered MAVLink encoding exists):
 
 The container is read as a stream, chunk by chunk, in file order (the order the recorder got
 them), so a truncated file yields everything before the cut. A chunk that cannot be
-decompressed or split is skipped and counted; one whose CRC does not match keeps its raw packets
-(each has its own MAVLink CRC) but drops its JSON messages (nothing else can vouch for them).
+decompressed or split, or whose CRC does not match, is skipped and its messages counted in
+``bad_records``: MAVLink's own CRC would catch a damaged packet, but not a damaged log time.
 """
 
 from __future__ import annotations
@@ -120,7 +120,7 @@ class McapSource:
         )
 
     # -- reading ----------------------------------------------------------------------------
-    def _message(self, m: Message, trusted: bool) -> Iterator[Sample]:
+    def _message(self, m: Message) -> Iterator[Sample]:
         c = self._c
         if m.channel_id in self._raw:
             c.stamp(m.log_time)
@@ -128,9 +128,6 @@ class McapSource:
             return
         if m.channel_id not in self._json or self._prefer_raw():
             return  # raw packets win when both are present: JSON would double-feed the core
-        if not trusted:
-            c.bad_records += 1
-            return
         try:
             obj = json.loads(m.data)
         except ValueError:
@@ -148,14 +145,14 @@ class McapSource:
         c.stamp(m.log_time)
         yield from c.decoder.decode(msg, m.log_time)
 
-    def _records(self, records, trusted: bool) -> Iterator[Sample]:
+    def _records(self, records) -> Iterator[Sample]:
         for r in records:
             if isinstance(r, Schema):
                 self._schemas[r.id] = r
             elif isinstance(r, Channel):
                 self._register(r)
             elif isinstance(r, Message):
-                yield from self._message(r, trusted)
+                yield from self._message(r)
 
     def samples(self) -> Iterator[Sample]:
         c = self._c
@@ -174,15 +171,15 @@ class McapSource:
                     c.truncated += 1
                     break
                 if isinstance(r, Chunk):
-                    inner, trusted = _split_chunk(r)
+                    inner, lost = _split_chunk(r)
                     if inner is None:
-                        c.bad_records += 1
+                        c.bad_records += lost
                         continue
-                    yield from self._records(inner, trusted)
+                    yield from self._records(inner)
                 elif isinstance(r, Footer):
                     break
                 else:
-                    yield from self._records((r,), True)
+                    yield from self._records((r,))
         c.require_some()
 
     def position(self) -> int:
@@ -194,15 +191,18 @@ class McapSource:
         return self._c.stats()
 
 
-def _split_chunk(chunk: Chunk) -> tuple[list | None, bool]:
-    """(records, crc_ok); records None when the chunk cannot be decompressed or split."""
+def _split_chunk(chunk: Chunk) -> tuple[list | None, int]:
+    """(records, lost): the chunk's records, or None and how many messages were lost when it
+    cannot be decompressed, split, or its CRC does not match (then even the log times, which
+    no MAVLink CRC covers, are suspect, so nothing in it is used)."""
     try:
-        return breakup_chunk(chunk, validate_crc=True), True
+        return breakup_chunk(chunk, validate_crc=True), 0
     except CRCValidationError:
         pass
     except Exception:  # noqa: BLE001 - zstd/lz4/struct errors all mean "unreadable chunk"
-        return None, False
+        return None, 1
     try:
-        return breakup_chunk(chunk, validate_crc=False), False
+        records = breakup_chunk(chunk, validate_crc=False)
     except Exception:  # noqa: BLE001
-        return None, False
+        return None, 1
+    return None, max(1, sum(isinstance(r, Message) for r in records))

@@ -18,8 +18,8 @@ from companion.geometry import KMWH_04, Runway
 from companion.scenario import CloudCover, PeriodOfDay, Scenario
 from mavlink_io._mav import encode, mavlink, new_codec
 
-# 2026-06-15 19:00:00 UTC: early afternoon local solar time at KMWH (lon -119.3).
-DEFAULT_T0_US = 1_781_550_000_000_000
+# 2026-06-15 21:00:00 UTC: about 13:00 local solar time at KMWH (lon -119.3), afternoon.
+DEFAULT_T0_US = 1_781_557_200_000_000
 
 # (scenario, world seed, vehicle index): a run whose estimator errors drive it out of the 5 m
 # corridor about 120 s in, and a run that stays inside it.

@@ -138,20 +138,53 @@ def test_truncated_mcap_yields_the_complete_chunks(tmp_path, clean):
     assert got == ref[: len(got)]
 
 
-def test_corrupt_mcap_chunk_is_skipped_and_counted(tmp_path, clean):
+def _is_subsequence(small, big) -> bool:
+    it = iter(big)
+    return all(any(x == y for y in it) for x in small)
+
+
+@pytest.mark.parametrize("where", [0.2, 1 / 3, 0.5, 0.6])
+def test_corrupt_mcap_chunk_is_skipped_and_counted(tmp_path, clean, where):
     pk = list(tlog_packets(clean))
     full = tmp_path / "full.mcap"
     write_raw_mcap(full, ((t, b) for t, b, _ in pk), chunk_size=4096)
     data = bytearray(full.read_bytes())
-    data[len(data) // 3] ^= 0xFF  # inside some compressed chunk
+    data[int(len(data) * where)] ^= 0xFF
     bad = tmp_path / "bad.mcap"
     bad.write_bytes(bytes(data))
     got, st = _samples(bad)
     ref, _ = _samples(full)
     assert st.bad_packets >= 1
     assert 0 < len(got) < len(ref)
-    ref_set = set(ref)
-    assert all(s in ref_set for s in got)
+    assert _is_subsequence(got, ref)
+
+
+def test_bumped_chunk_crc_drops_the_chunk(tmp_path, clean):
+    from mcap.records import Chunk
+    from mcap.stream_reader import StreamReader
+
+    pk = list(tlog_packets(clean))
+    full = tmp_path / "full.mcap"
+    write_raw_mcap(full, ((t, b) for t, b, _ in pk), chunk_size=4096)
+    data = bytearray(full.read_bytes())
+    # The second chunk's uncompressed_crc sits before its compression string and the 8-byte
+    # length of its records: ... size(8) crc(4) compression(4 + n) records_len(8) records.
+    seen = 0
+    with open(full, "rb") as f:
+        for rec in StreamReader(f, emit_chunks=True).records:
+            if isinstance(rec, Chunk):
+                seen += 1
+                if seen == 2:
+                    break
+    pos = data.find(rec.data) - (4 + len(rec.compression) + 8) - 4
+    assert int.from_bytes(data[pos : pos + 4], "little") == rec.uncompressed_crc
+    data[pos] ^= 0x01
+    bad = tmp_path / "crc.mcap"
+    bad.write_bytes(bytes(data))
+    got, st = _samples(bad)
+    ref, _ = _samples(full)
+    assert st.bad_records >= 1 and st.truncated == 0
+    assert 0 < len(got) < len(ref) and _is_subsequence(got, ref)
 
 
 def test_empty_file_is_one_clear_error(tmp_path):
