@@ -166,6 +166,11 @@ class MonitorCore:
             return None
         return self._result(now_ns, CycleTrigger.HEALTH, (), (), (), alerts, (), report)
 
+    @property
+    def model_mismatches(self) -> tuple[tuple[Requirement, str], ...]:
+        """(requirement, why) for each forecaster refused at start-up (log it once)."""
+        return tuple((s.req, s.mismatch) for s in self._slots if s.mismatch is not None)
+
     def set_cloud_cover(self, cloud: CloudCover) -> None:
         """Runtime override of the cloud-cover covariate; applies from the next taxi run."""
         self.tracker.set_cloud_cover(cloud)
@@ -298,6 +303,7 @@ class MonitorCore:
             schema_mismatch=mism,
             utc_needed_unknown=self._utc_needed(),
             all_requirements_unusable=all(s.forecaster is None for s in self._slots),
+            fused_valid=state.valid,
             gps_rejected=fu.rejected,
             estimator_invalid=self._est_invalid,
             fusion_resets=fu.resets,

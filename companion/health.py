@@ -2,7 +2,9 @@
 
 The core gathers the facts (:class:`HealthInputs`) at each cycle or poll; :class:`HealthMonitor`
 turns them into the set of failing :class:`HealthIssue` s, the overall :class:`HealthState`
-and an Alert whenever an issue appears (WARNING, NOTICE for UTC) or clears (INFO).
+and an Alert whenever an issue appears (WARNING, NOTICE for UTC) or clears (INFO). BLIND means
+no forecast is possible: the estimator is silent, or telemetry is stale beyond the fusion's
+coasting, or no model fits; stale telemetry while still coasting is DEGRADED.
 
 Transient faults (a rejected fix, a NaN estimate, a late forecast, a filter reset) keep their
 issue raised for ``glitch_window_s`` after the last occurrence, which also debounces the alerts:
@@ -34,9 +36,7 @@ _TEXT: dict[HealthIssue, str] = {
     HealthIssue.SCHEMA_MISMATCH: "model/input schema mismatch",
     HealthIssue.UTC_UNKNOWN: "no UTC time, period guessed",
 }
-# Issues after which no trustworthy forecast is possible at all.
-_ORDER = tuple(HealthIssue)  # report/alert order: the Enum's
-_BLINDING = frozenset({HealthIssue.TELEMETRY_STALE, HealthIssue.ESTIMATOR_SILENT})
+_ORDER = tuple(HealthIssue)  # report and alert order: the Enum's
 
 
 @dataclass(frozen=True, slots=True)
@@ -56,6 +56,7 @@ class HealthInputs:
     schema_mismatch: tuple[str, ...]  # requirement labels whose model does not fit
     utc_needed_unknown: bool  # a taxi run is active and UTC is unknown
     all_requirements_unusable: bool  # every enabled requirement has a mismatched model
+    fused_valid: bool = True  # the fused state is still usable (coasting through a dropout)
     gps_rejected: int = 0
     estimator_invalid: int = 0
     fusion_resets: int = 0
@@ -72,7 +73,7 @@ class HealthMonitor:
         self._window_ns = int(cfg.glitch_window_s * 1e9)
         self.active: frozenset[HealthIssue] = frozenset()
         self._report: HealthReport | None = None
-        self._counters: tuple[int, int, int, int] = (0, 0, 0, 0)
+        self._key: tuple | None = None
 
     def _recent(self, t_ns: int, when: int | None) -> bool:
         return when is not None and t_ns - when <= self._window_ns
@@ -106,7 +107,8 @@ class HealthMonitor:
         alert (e.g. which requirement's model mismatches)."""
         now = self.issues(h)
         counters = (h.gps_rejected, h.estimator_invalid, h.fusion_resets, h.deadline_misses)
-        if now == self.active and self._report is not None and counters == self._counters:
+        key = (counters, h.fused_valid, h.all_requirements_unusable)
+        if now == self.active and self._report is not None and key == self._key:
             return self._report, (), False  # the common cycle: nothing changed
         appeared = [i for i in _ORDER if i in now and i not in self.active]
         cleared = [i for i in _ORDER if i in self.active and i not in now]
@@ -123,10 +125,14 @@ class HealthMonitor:
             )
         if not now:
             state = HealthState.OK
-        elif now & _BLINDING or h.all_requirements_unusable:
+        elif (
+            HealthIssue.ESTIMATOR_SILENT in now
+            or (HealthIssue.TELEMETRY_STALE in now and not h.fused_valid)
+            or h.all_requirements_unusable
+        ):
             state = HealthState.BLIND
         else:
             state = HealthState.DEGRADED
         self._report = HealthReport(state, tuple(i for i in _ORDER if i in now), *counters)
-        self._counters = counters
+        self._key = key
         return self._report, tuple(alerts), bool(appeared or cleared)

@@ -145,6 +145,9 @@ def test_gps_dropout_stops_forecasts_and_reports_stale_telemetry():
     assert all(r.decision(Requirement.CTE).no_forecast is NoForecastReason.NO_POSITION for r in mid)
     health = _alerts(results, AlertKind.HEALTH)
     assert any(a.text == "HEALTH telemetry stale" for a in health)
+    # Stale but still coasting (first 2 s): degraded; beyond the coast: blind.
+    assert any(r.health.state.value == "degraded" for r in results if 16.0e9 < r.t_ns < 17.0e9)
+    assert all(r.health.state.value == "blind" for r in mid)
     assert any(a.text == "HEALTH ok: telemetry stale" for a in health)
 
 
@@ -184,6 +187,8 @@ def test_schema_mismatch_disables_requirement_and_alerts():
     assert results[-1].forecast(Requirement.HE) is not None
     assert "schema_mismatch" in [i.value for i in results[-1].health.issues]
     assert any("schema mismatch CTE" in a.text for a in _alerts(results))
+    ((req, why),) = core.model_mismatches
+    assert req is Requirement.CTE and "y_he_deg" in why
 
 
 def test_fixed_rate_mode_cycles_on_poll_only():
