@@ -58,6 +58,8 @@ def taxi_run(
     nan_estimates_at_s: tuple[float, ...] = (),
     estimator_silent: tuple[float, float] | None = None,
     est_every: int = 1,
+    he_drift_degps: float = 0.0,
+    he_drift_start_s: float = 20.0,
 ):
     """Samples of one run down KMWH 04 in time order: PositionFix + Attitude + EstimatorOutput
     at ``hz`` and SystemTime at 1 Hz. cte drifts left at ``drift_mps`` from ``drift_start_s``
@@ -77,6 +79,8 @@ def taxi_run(
         drifting = drift_start_s is not None and t >= drift_start_s
         cte = drift_mps * (t - drift_start_s) if drifting else 0.0
         vlat = drift_mps if drifting else 0.0
+        # Heading error (nose left > 0) grows from he_drift_start_s; the estimator sees it too.
+        he = math.radians(he_drift_degps * max(0.0, t - he_drift_start_s))
         if utc_us is not None and i % hz == 0:
             out.append(SystemTime(tn, utc_us + tn // 1000))
         in_dropout = dropout is not None and dropout[0] <= t < dropout[1]
@@ -86,14 +90,15 @@ def taxi_run(
             ve = speed_mps * s - c * vlat
             vn = speed_mps * c + s * vlat
             out.append(PositionFix(tn, float(lat), float(lon), 360.0, vn, ve, None, tn // 10**6))
-            out.append(Attitude(tn + 1000, 0.0, 0.0, rw.heading_rad, 0.0, tn // 10**6))
+            yaw = rw.heading_from_error(he)
+            out.append(Attitude(tn + 1000, 0.0, 0.0, float(yaw), 0.0, tn // 10**6))
         silent = estimator_silent is not None and estimator_silent[0] <= t < estimator_silent[1]
         noise = float(rng.normal(0.0, est_noise_m))
         if not silent and i % est_every == 0:
             if any(abs(t - x) < 0.5 / hz for x in nan_estimates_at_s):
-                out.append(EstimatorOutput(tn + 2000, math.nan, 0.0))
+                out.append(EstimatorOutput(tn + 2000, math.nan, he))
             else:
-                out.append(EstimatorOutput(tn + 2000, cte + noise, 0.0))
+                out.append(EstimatorOutput(tn + 2000, cte + noise, he))
     return tuple(out)
 
 

@@ -63,6 +63,21 @@ def test_one_hz_estimator_still_warns_at_least_one_second_ahead():
     assert len(actions) == 1 and actions[0].t_ns / 1e9 < violation_time_s()
 
 
+def test_heading_drift_is_warned_in_degrees_before_the_violation():
+    # he grows 1 deg/s from 20 s: |he| reaches 5 deg at 25 s. No cte drift.
+    core = _core()
+    results = _run(core, taxi_run(drift_start_s=None, he_drift_degps=1.0))
+    first = next(a for a in _alerts(results) if a.kind is AlertKind.PREDICTED_VIOLATION)
+    assert first.requirement is Requirement.HE and first.text.startswith("HE breach")
+    assert first.text.endswith("deg")
+    assert 25.0 - first.t_ns / 1e9 >= 1.0
+    m = results[-1].metric(Requirement.HE)
+    assert m.actual == pytest.approx(19.9, abs=0.1) and m.estimated == pytest.approx(19.9, abs=0.01)
+    w = core._slots[1].forecaster.windows[-1]  # the model sees he in degrees, as trained
+    assert w.past_real[-1, 1] == pytest.approx(19.9, abs=0.01)
+    assert w.y_past[-1] == pytest.approx(14.9, abs=0.1)
+
+
 def test_escalation_requests_the_action_once_before_the_violation():
     results = _run(_core(), taxi_run())
     actions = [a for r in results for a in r.actions]
