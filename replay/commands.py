@@ -50,6 +50,7 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
 def _replay(args: argparse.Namespace) -> int:
     import json
 
+    from replay.report import json_ready
     from replay.run import load_forecasters, replay_config, run_replay
 
     cfg = replay_config(args.config, args.quantile)
@@ -57,5 +58,5 @@ def _replay(args: argparse.Namespace) -> int:
     summary = run_replay(
         args.files, cfg, forecasters, report=args.report, speed=args.speed, progress=args.progress
     )
-    print(json.dumps(summary, allow_nan=False))
+    print(json.dumps(json_ready(summary), allow_nan=False))
     return 0

@@ -170,18 +170,19 @@ def aggregate(summaries: Sequence[dict], config: MonitorConfig) -> dict:
     return out
 
 
-def _clean(x):
+def json_ready(x):
+    """``x`` with NaN/inf floats as None (JSON has neither), tuples as lists."""
     if isinstance(x, float):
         return x if math.isfinite(x) else None
     if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
+        return {k: json_ready(v) for k, v in x.items()}
     if isinstance(x, list | tuple):
-        return [_clean(v) for v in x]
+        return [json_ready(v) for v in x]
     return x
 
 
 def write_json(path: str | Path, obj: dict) -> None:
-    Path(path).write_text(json.dumps(_clean(obj), indent=2, allow_nan=False) + "\n")
+    Path(path).write_text(json.dumps(json_ready(obj), indent=2, allow_nan=False) + "\n")
 
 
 def write_config(path: str | Path, config: MonitorConfig) -> None:
