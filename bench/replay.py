@@ -20,10 +20,14 @@ import time
 from pathlib import Path
 
 
-def _forecasters():
+def _forecasters(model_args):
     from companion.decisions import Requirement
-    from replay.run import load_model
+    from replay.run import load_forecasters, load_model
 
+    if model_args:
+        from companion.config import default_config
+
+        return load_forecasters(default_config(), model_args), False, "--model given"
     try:
         fc = {Requirement.CTE: load_model("default:cte"), Requirement.HE: load_model("default:he")}
         return fc, True, None
@@ -41,6 +45,9 @@ def main(argv=None) -> int:
     ap.add_argument("--repeat", type=int, default=3)
     ap.add_argument("--duration", type=float, default=200.0, help="log length, s")
     ap.add_argument("--telemetry-hz", type=float, default=10.0)
+    ap.add_argument(
+        "--model", action="append", help="model artifacts instead of the shipped defaults"
+    )
     args = ap.parse_args(argv)
 
     import torch
@@ -52,7 +59,7 @@ def main(argv=None) -> int:
     from replay.synth import VIOLATING, synth_packets, write_tlog
 
     cfg = default_config()
-    forecasters, defaults, why = _forecasters()
+    forecasters, defaults, why = _forecasters(args.model)
     with tempfile.TemporaryDirectory() as d:
         log = Path(d) / "bench.tlog"
         scenario, seed, index = VIOLATING
@@ -92,6 +99,7 @@ def main(argv=None) -> int:
         "core_and_forecast_s": max(0.0, wall - min(parse)),
         "batched_forecasts": False,
         "models": {r.value: f.spec.kind for r, f in forecasters.items()},
+        "model_files": args.model,
         "models_are_defaults": defaults,
         "defaults_unavailable": why,
         "repeat": args.repeat,
