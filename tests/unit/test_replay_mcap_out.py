@@ -96,3 +96,13 @@ def test_forecast_quantiles_are_keyed_for_plotting(out):
     first = next(f for c in run.cycles for f in c.forecasts if f.requirement is Requirement.CTE)
     assert fcs[0]["quantiles"][quantile_key(0.995)] == pytest.approx(list(first.quantiles[:, -1]))
     assert quantile_key(0.995) == "q0_995"
+
+
+def test_our_monitor_mcap_is_not_mistaken_for_a_mavlink_log(out):
+    from replay.errors import LogFormatError
+    from replay.sources import make_source
+
+    path, _ = out
+    src = make_source(path)
+    with pytest.raises(LogFormatError, match="no MAVLink message"):
+        list(src.samples())
