@@ -68,9 +68,9 @@ class LiveSummary:
     wall_s: float
     cycles: int
     autopilot: tuple[int, int] | None
-    warnings: int
-    criticals: int
-    infos: int
+    warnings: int  # predicted-violation WARNINGs
+    criticals: int  # escalations (CRITICAL, with the action request)
+    health_alerts: int  # health issues raised (WARNING or worse)
     alerts: tuple[SentAlert, ...]
     actions: tuple[ActionOutcome, ...]
     heartbeats_sent: int
@@ -117,7 +117,8 @@ class LiveSummary:
         ap = f"{self.autopilot[0]}/{self.autopilot[1]}" if self.autopilot else "never heard"
         return (
             f"companion: {self.cycles} cycles in {self.wall_s:.1f} s; autopilot {ap}; "
-            f"{self.warnings} WARNING, {self.criticals} CRITICAL, {self.infos} INFO; "
+            f"{self.warnings} breach WARNING, {self.criticals} CRITICAL, "
+            f"{self.health_alerts} health alert(s); "
             f"actions: {acts or 'none'}; bad input: {bad}; health {self.health_final}; "
             f"stopped by {self.stopped_by}"
         )
@@ -239,11 +240,25 @@ class LiveMonitor:
             for pkt in pkts:
                 t = self.now_ns()
                 samples = decoder.decode(pkt, t)
+                if (
+                    autopilot is not None
+                    and pkt.name == "HEARTBEAT"
+                    and (pkt.src_system, pkt.src_component) != autopilot
+                    and opt.system_id is None
+                    and (last_ap_hb is None or t - last_ap_hb > opt.link_lost_s * 1e9)
+                    and _is_vehicle(pkt)
+                ):
+                    # The first heartbeat may have come from the wrong vehicle (or the
+                    # autopilot rebooted with another id): follow the one that is alive.
+                    decoder.learn_autopilot(pkt.src_system, pkt.src_component)
+                    self._event(t, "autopilot", f"{autopilot} silent; following {pkt.src_system}")
+                    autopilot = None
                 if autopilot is None and decoder.autopilot_system is not None:
                     autopilot = (decoder.autopilot_system, decoder.autopilot_component or 1)
                     link.set_source_system(autopilot[0])
                     dispatcher.set_target(*autopilot, own_system=autopilot[0])
                     streams = StreamRequester(*autopilot)
+                    last_ap_hb = t if pkt.name == "HEARTBEAT" else None
                     self._event(t, "autopilot", f"system {autopilot[0]} component {autopilot[1]}")
                 from_ap = autopilot is not None and pkt.src_system == autopilot[0]
                 if from_ap and streams is not None:
@@ -294,15 +309,19 @@ class LiveMonitor:
         bad = {k: getattr(ds, k) for k in (*_BAD_KEYS, "crc_errors", "unknown_messages")}
         bad["estimator_nan"] = ds.estimator_nan
         bad["estimator_unpaired"] = ds.estimator_unpaired
-        sev = [a.severity for a in self.alerts]
+        kinds = [a.kind for a in self.alerts]
         return LiveSummary(
             conn=opt.conn,
             wall_s=(self._wall_ns() - self._wall0) / 1e9,
             cycles=self.cycles,
             autopilot=autopilot,
-            warnings=sev.count(int(Severity.WARNING)),
-            criticals=sev.count(int(Severity.CRITICAL)),
-            infos=sev.count(int(Severity.INFO)),
+            warnings=kinds.count(AlertKind.PREDICTED_VIOLATION.value),
+            criticals=kinds.count(AlertKind.ESCALATION.value),
+            health_alerts=sum(
+                1
+                for a in self.alerts
+                if a.kind == AlertKind.HEALTH.value and a.severity <= int(Severity.WARNING)
+            ),
             alerts=tuple(self.alerts),
             actions=tuple(dispatcher.outcomes),
             heartbeats_sent=heartbeats,
@@ -357,6 +376,17 @@ class LiveMonitor:
         text = "Link: " + " ".join(f"{v} {short[k]}" for k, v in delta.items() if v)
         self._event(now_ns, "bad-input", text)
         dispatcher.transport.send_statustext(int(Severity.NOTICE), text[:50], now_ns)
+
+
+# HEARTBEAT types that are never the vehicle's autopilot (GCS, onboard computer, gimbal, ADS-B,
+# camera) and MAV_AUTOPILOT_INVALID: the same rule as mavlink_io.decode uses to learn it.
+_NOT_VEHICLE_TYPES = frozenset({6, 18, 26, 27, 30})
+_MAV_AUTOPILOT_INVALID = 8
+
+
+def _is_vehicle(pkt) -> bool:
+    f = pkt.fields()
+    return f.get("type") not in _NOT_VEHICLE_TYPES and f.get("autopilot") != _MAV_AUTOPILOT_INVALID
 
 
 class _McapRecorder:

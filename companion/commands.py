@@ -110,8 +110,42 @@ def _live(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
     if not args.live_conn:
         parser.print_help(sys.stderr)
         return 2
-    import json
     import signal
+
+    # Handlers first: a SIGTERM during start-up (model loading) must still end cleanly.
+    relay = _StopRelay()
+    handlers = {sig: signal.signal(sig, relay) for sig in (signal.SIGTERM, signal.SIGINT)}
+    try:
+        return _run_live(args, relay)
+    finally:
+        for sig, h in handlers.items():
+            signal.signal(sig, h)
+
+
+class _StopRelay:
+    """Signal handler: remembers a signal until the monitor exists, then stops it."""
+
+    def __init__(self) -> None:
+        self.reason: str | None = None
+        self.monitor = None
+
+    def __call__(self, signum, _frame) -> None:
+        import signal
+
+        name = signal.Signals(signum).name
+        if self.reason is None:
+            self.reason = name
+        if self.monitor is not None:
+            self.monitor.stop(name)
+
+    def attach(self, monitor) -> None:
+        self.monitor = monitor
+        if self.reason is not None:
+            monitor.stop(self.reason)
+
+
+def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
+    import json
     from pathlib import Path
 
     from companion.app import LiveMonitor, LiveOptions, format_cycle, load_forecasters
@@ -152,14 +186,10 @@ def _live(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
         + (" (disabled)" if args.live_no_action else ""),
         flush=True,
     )
-    handlers = {}
-    for sig in (signal.SIGTERM, signal.SIGINT):
-        handlers[sig] = signal.signal(sig, lambda signum, _f: mon.stop(signal.Signals(signum).name))
+    relay.attach(mon)
     try:
         summary = mon.run()
     finally:
-        for sig, h in handlers.items():
-            signal.signal(sig, h)
         if log is not None:
             log.close()
     if args.live_summary:

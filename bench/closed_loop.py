@@ -1,0 +1,211 @@
+"""Closed loop over simulated scenarios, action enabled vs disabled: how many violations the
+monitor prevents, how often it intervenes on nominal runs, and its lead time.
+
+    python -m bench.closed_loop --json [--scenarios 60] [--seed0 5000] [--profile ardupilot-rover]
+
+In-process, no sockets (companion/sim_driver.py): the emulator's world and telemetry builder,
+MAVLink 2 bytes through the same Decoder, the same MonitorCore and ActionDispatcher as the live
+app, the emulator's command semantics (HOLD/disarm brake, MANUAL: pilot after 1 s). Scenario i
+runs on world seed ``seed0 + i``; scenarios are an LHS draw whose start |cte| and |he| are
+within ``--start-limit`` (4 m / 4 deg: starting inside the limits, so a violation is something
+the monitor could see coming), or with ``--start-limit 0`` the emulator's own draw per seed.
+
+Per scenario the disabled arm runs first (warnings only: the world never feels the monitor);
+the enabled arm is identical until the first action, so it is simulated only where the
+disabled arm requested one, and otherwise copied (deterministic world and forecasters).
+
+Definitions (per requirement r, thresholds 5 m / 5 deg):
+- preventable violation: the disabled arm's first violation of r happens at or after
+  ``--min-forecastable`` s (the forecaster needs its context window first); violations from the
+  start (scenarios drawn outside the limits) are counted separately.
+- prevented: the enabled arm never violates r.
+- lead time: first violation minus the onset of the warning (WARNING or CRITICAL of r) that
+  was active at it, in the disabled arm; missed when none was.
+- false intervention: an action request in a nominal scenario (no violation of any
+  requirement in the disabled arm), per hour of its taxiing.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import statistics
+import sys
+import time
+
+
+def _onset(run, req, t_v: float) -> float | None:
+    onset = None
+    for a in run.alerts:
+        if a.t_s > t_v + 1e-9 or a.requirement != req.value:
+            continue
+        if a.kind in ("predicted_violation", "escalation"):
+            if onset is None:
+                onset = a.t_s
+        elif a.kind == "clear":
+            onset = None
+    return onset
+
+
+def scenarios_for(n: int, seed0: int, start_limit: float | None):
+    """Scenario i: the emulator's draw for seed ``seed0 + i`` or, with ``start_limit``, one LHS
+    draw of ``n`` with start |cte| and |he| within start_limit (m, deg) (seed ``seed0``)."""
+    from sim.scenarios import ScenarioSpace, sample_scenarios
+
+    if start_limit is None:
+        return [sample_scenarios(1, seed0 + i)[0] for i in range(n)]
+    lim = (-start_limit, start_limit)
+    return sample_scenarios(n, seed0, ScenarioSpace(start_cte_m=lim, start_he_deg=lim))
+
+
+def evaluate(
+    n: int,
+    seed0: int,
+    cfg,
+    forecasters,
+    min_forecastable_s: float,
+    progress=True,
+    start_limit: float | None = None,
+):
+    from companion.decisions import Requirement
+    from companion.sim_driver import run_closed_loop
+
+    scen = scenarios_for(n, seed0, start_limit)
+    rows = []
+    it = range(n)
+    if progress:
+        from tqdm import tqdm
+
+        it = tqdm(it, desc="closed loop", file=sys.stderr)
+    for i in it:
+        seed = seed0 + i
+        kw = {"scenario": scen[i]}
+        off = run_closed_loop(seed, cfg, forecasters, action_enabled=False, **kw)
+        requested = bool(off.outcomes)
+        on = run_closed_loop(seed, cfg, forecasters, True, **kw) if requested else None
+        rows.append((seed, off, on))
+    out: dict = {}
+    for req in (Requirement.CTE, Requirement.HE):
+        at_start = preventable = prevented = detected = 0
+        leads = []
+        for _seed, off, on in rows:
+            t_v = off.first_violation_s(req)
+            if t_v is None:
+                continue
+            if t_v < min_forecastable_s:
+                at_start += 1
+                continue
+            preventable += 1
+            real = on if on is not None else off
+            if real.first_violation_s(req) is None:
+                prevented += 1
+            onset = _onset(off, req, t_v)
+            if onset is not None:
+                detected += 1
+                leads.append(t_v - onset)
+        out[req.value] = {
+            "violations_preventable": preventable,
+            "violations_before_forecastable": at_start,
+            "prevented": prevented,
+            "share_prevented": round(prevented / preventable, 3) if preventable else None,
+            "warned_before_violation": detected,
+            "median_lead_time_s": round(statistics.median(leads), 2) if leads else None,
+            "min_lead_time_s": round(min(leads), 2) if leads else None,
+        }
+    nominal = [
+        off
+        for _s, off, _on in rows
+        if off.first_cte_violation_s is None and off.first_he_violation_s is None
+    ]
+    hours = sum(r.duration_s for r in nominal) / 3600.0
+    false_int = sum(len(r.outcomes) for r in nominal)
+    false_warn = sum(1 for r in nominal for a in r.warnings() if a.kind == "predicted_violation")
+    all_int = sum(len(off.outcomes) for _s, off, _on in rows)
+    out["nominal"] = {
+        "scenarios": len(nominal),
+        "taxi_hours": round(hours, 3),
+        "false_interventions": false_int,
+        "false_interventions_per_hour": round(false_int / hours, 2) if hours else None,
+        "false_warnings_per_hour": round(false_warn / hours, 2) if hours else None,
+    }
+    out["interventions_total"] = all_int
+    out["enabled_arm_simulated"] = sum(1 for r in rows if r[2] is not None)
+    lat = sorted(x for _s, off, _on in rows for x in off.forecast_latency_ms)
+    if lat:
+        out["forecast_latency_ms_p50"] = round(lat[len(lat) // 2], 3)
+        out["forecast_latency_ms_p99"] = round(lat[min(len(lat) - 1, int(0.99 * len(lat)))], 3)
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m bench.closed_loop", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object (the default)")
+    p.add_argument("--scenarios", type=int, default=60)
+    p.add_argument("--seed0", type=int, default=5000)
+    p.add_argument("--config", default=None, help="monitor.yaml (default: built-in defaults)")
+    p.add_argument(
+        "--profile",
+        choices=("ardupilot-plane", "ardupilot-rover"),
+        default=None,
+        help="autopilot profile, with its default action (default: the config's)",
+    )
+    p.add_argument("--min-forecastable", type=float, default=10.0, metavar="S")
+    p.add_argument(
+        "--start-limit",
+        type=float,
+        default=4.0,
+        metavar="X",
+        help="draw start |cte| <= X m and |he| <= X deg (LHS), so runs start inside the limits; "
+        "0: the emulator's own draw per seed (often starting outside them)",
+    )
+    p.add_argument("--test-forecaster", action="store_true", help="analytic test model")
+    p.add_argument("--quiet", action="store_true")
+    args = p.parse_args(argv)
+
+    import torch
+
+    torch.set_num_threads(1)
+    from companion.app import load_forecasters
+    from companion.config import DEFAULT_ACTION, ActionConfig, default_config, load_config
+    from mavlink_io.profiles import AutopilotProfile
+
+    cfg = load_config(args.config) if args.config else default_config()
+    if args.profile:
+        prof = AutopilotProfile(args.profile)
+        cfg = dataclasses.replace(cfg, action=ActionConfig(prof, DEFAULT_ACTION[prof]))
+    fc, names = load_forecasters(cfg, args.test_forecaster)
+    t0 = time.perf_counter()
+    limit = args.start_limit or None
+    res = evaluate(
+        args.scenarios, args.seed0, cfg, fc, args.min_forecastable, not args.quiet, limit
+    )
+    goal_cte = res["cte"]["share_prevented"]
+    fph = res["nominal"]["false_interventions_per_hour"]
+    result = {
+        "bench": "closed_loop",
+        "in_process": True,
+        "note": "no sockets; same Decoder, MonitorCore, ActionDispatcher and emulator command "
+        "semantics as the live loop (companion/sim_driver.py)",
+        "scenarios": args.scenarios,
+        "seeds": [args.seed0, args.seed0 + args.scenarios - 1],
+        "start_limit": limit,
+        "models": names,
+        "profile": cfg.action.profile.value,
+        "action": cfg.action.action.value,
+        "policy": dataclasses.asdict(cfg.policy),
+        **res,
+        "goals": {
+            "cte_prevented_ge_0.9": goal_cte is not None and goal_cte >= 0.9,
+            "false_interventions_per_hour_le_1": fph is not None and fph <= 1.0,
+        },
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,188 @@
+"""One control cycle of the monitor: samples in -> decision out, both requirements' forecasters
+on one thread.
+
+    python -m bench.cycle --json [--episodes 3] [--live-seconds 0] [--test-forecaster]
+
+Inputs are what the emulator sends for simulated taxi runs (sim world + the emulator's telemetry
+builder at its rates: GLOBAL_POSITION_INT and ATTITUDE 10 Hz, VFR_HUD 4 Hz, GPS_RAW_INT 5 Hz,
+SYSTEM_TIME 4 Hz, EKF 2 Hz, estimator 1 Hz), pre-decoded into typed samples. One cycle = feeding
+every sample since the previous cycle plus the estimator output that triggers it (fusion,
+tracker, windows, both forecasts, policy, health); its wall time is measured with
+``perf_counter_ns``. Reported over the cycles that ran both forecasts.
+
+- ``p50_ms``, ``p99_ms``, ``max_ms``: per forecasting cycle.
+- ``rss_mb``: resident memory of this process after the models are loaded and the run is done.
+- ``cpu_share_10hz``: process CPU seconds per simulated second of telemetry for the whole
+  monitor path (MAVLink bytes -> Decoder -> core), i.e. the share of one core at real time.
+- with ``--live-seconds S``: ``cpu_share_live`` and ``rss_mb_live_process``, the measured CPU
+  share and resident memory of a real ``companion --conn`` process beside the emulator running
+  in real time for S seconds (the product's own numbers, sockets and idle polling included).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import subprocess
+import sys
+import time
+
+
+def _episode_bytes(seed: int, cfg):
+    """[(t_ns, raw bytes of all messages of one world step, new_estimate)] for one taxi run."""
+    from mavlink_io import messages as m
+    from mavlink_io.profiles import profile_info
+    from mavlink_io.wire import Encoder
+    from sim.emulator_telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
+    from sim.scenarios import ScenarioSpace, sample_scenarios
+    from sim.world import TaxiWorld
+
+    sc = sample_scenarios(1, seed, ScenarioSpace((-3.0, 3.0), (-3.0, 3.0)))[0]
+    w = TaxiWorld([sc], seed=seed, indices=[0])
+    tel = TelemetryBuilder(w, cfg.mavlink.estimator)
+    info = profile_info(cfg.action.profile)
+    enc = Encoder(1, 1)
+    iv = {k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()}
+    due = dict.fromkeys(iv, 0.0)
+    hb = 0.0
+    steps = []
+    while not w.done[0] and w.t_s < 400:
+        w.step()
+        tel.after_step()
+        t = w.t_s
+        out = []
+        if t >= hb:
+            hb = t + 1.0
+            out.append(m.Heartbeat(info.mav_type, info.autopilot, 129, info.mode("AUTO"), 4))
+        for mid in iv:
+            if t >= due[mid] - 1e-9:
+                due[mid] = max(due[mid] + iv[mid], t)
+                out.append(tel.message(mid))
+        if w.new_estimate[0]:
+            out.extend(tel.estimator())
+        steps.append((int(round(t * 1e9)), b"".join(enc.encode(x) for x in out)))
+    return steps, w.t_s
+
+
+def _live_cpu_share(seconds: float, test_forecaster: bool) -> tuple[float, float]:
+    """(CPU share, peak RSS MB) of a real `companion --conn` process beside a real-time
+    emulator."""
+    import psutil
+
+    from companion.demo import free_udp_port
+
+    port = free_udp_port()
+    mon_cmd = [sys.executable, "-m", "companion.cli", "--conn", f"udpin:127.0.0.1:{port}"]
+    mon_cmd += ["--quiet", "--max-seconds", str(seconds + 3)]
+    if test_forecaster:
+        mon_cmd.append("--test-forecaster")
+    emu_cmd = [sys.executable, "-m", "sim.emulator", "--conn", f"udpout:127.0.0.1:{port}"]
+    emu_cmd += ["--seed", "5", "--duration", str(seconds + 6), "--profile", "ardupilot-rover"]
+    env = {**os.environ, "MAVLINK20": "1", "OMP_NUM_THREADS": "1"}
+    mon = subprocess.Popen(mon_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    emu = subprocess.Popen(emu_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    try:
+        proc = psutil.Process(mon.pid)
+        time.sleep(3.0)  # imports, model load, first heartbeat
+        c0 = sum(proc.cpu_times()[:2])
+        t0 = time.monotonic()
+        time.sleep(seconds)
+        c1 = sum(proc.cpu_times()[:2])
+        share = (c1 - c0) / (time.monotonic() - t0)
+        rss = proc.memory_info().rss / 2**20
+    finally:
+        for p in (mon, emu):
+            p.terminate()
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+    return share, rss
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(prog="python -m bench.cycle", description=__doc__.split("\n")[0])
+    p.add_argument("--json", action="store_true", help="print one JSON object (the default)")
+    p.add_argument("--episodes", type=int, default=3, help="simulated taxi runs (~200 s each)")
+    p.add_argument("--live-seconds", type=float, default=0.0, help="also measure a live process")
+    p.add_argument("--test-forecaster", action="store_true", help="analytic test model")
+    args = p.parse_args(argv)
+    os.environ.setdefault("MAVLINK20", "1")
+
+    import psutil
+    import torch
+
+    torch.set_num_threads(1)
+    from companion.app import load_forecasters
+    from companion.config import default_config
+    from companion.core import MonitorCore
+    from mavlink_io.decode import Decoder
+
+    cfg = default_config()
+    fc, names = load_forecasters(cfg, args.test_forecaster)
+    episodes = [_episode_bytes(1000 + i, cfg) for i in range(args.episodes)]
+    # Pre-decode (typed samples in) for the per-cycle timing.
+    cycle_ms: list[float] = []
+    for steps, _dur in episodes:
+        core = MonitorCore(cfg, fc)
+        dec = Decoder(cfg.mavlink.estimator)
+        pending = []
+        for t_ns, raw in steps:
+            pending.extend(dec.decode_bytes(raw, t_ns))
+            if not any(type(s).__name__ == "EstimatorOutput" for s in pending):
+                continue
+            t0 = time.perf_counter_ns()
+            result = None
+            for s in pending:
+                r = core.feed(s)
+                result = r or result
+            core.poll(t_ns)
+            dt = time.perf_counter_ns() - t0
+            pending = []
+            if result is not None and len(result.forecasts) == 2:
+                cycle_ms.append(dt / 1e6)
+    # Whole path from bytes, for the CPU share.
+    sim_s = 0.0
+    cpu0 = time.process_time()
+    for steps, dur in episodes:
+        core = MonitorCore(cfg, fc)
+        dec = Decoder(cfg.mavlink.estimator)
+        for t_ns, raw in steps:
+            for s in dec.decode_bytes(raw, t_ns):
+                core.feed(s)
+            core.poll(t_ns)
+        sim_s += dur
+    cpu = time.process_time() - cpu0
+    cycle_ms.sort()
+    n = len(cycle_ms)
+    out = {
+        "bench": "cycle",
+        "models": names,
+        "shipped_models": not args.test_forecaster,
+        "threads": torch.get_num_threads(),
+        "cycles": n,
+        "p50_ms": round(cycle_ms[n // 2], 3) if n else None,
+        "p99_ms": round(cycle_ms[min(n - 1, int(0.99 * n))], 3) if n else None,
+        "max_ms": round(cycle_ms[-1], 3) if n else None,
+        "rss_mb": round(psutil.Process().memory_info().rss / 2**20, 1),
+        "cpu_share_10hz": round(cpu / sim_s, 4),
+        "telemetry_s": round(sim_s, 1),
+        "goals": {},
+    }
+    if args.live_seconds > 0:
+        share, rss = _live_cpu_share(args.live_seconds, args.test_forecaster)
+        out["cpu_share_live"] = round(share, 4)
+        out["rss_mb_live_process"] = round(rss, 1)
+    out["goals"] = {
+        "p99_le_2ms": out["p99_ms"] is not None and out["p99_ms"] <= 2.0,
+        "rss_le_300mb": out["rss_mb"] <= 300,
+        "cpu_share_le_10pct": out["cpu_share_10hz"] <= 0.10,
+    }
+    print(json.dumps(out))
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

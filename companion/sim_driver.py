@@ -1,0 +1,245 @@
+"""In-process closed loop: the taxiing world, the emulator's telemetry, the monitor core and the
+action dispatcher, on simulated time, without sockets (for bench/closed_loop.py and tests).
+
+The same path as live, minus the network: the world (``sim.world.TaxiWorld``, vehicle 0 of
+``seed``, as ``sim.emulator`` builds it) -> the emulator's own message builder
+(``sim.emulator_telemetry.TelemetryBuilder``, same rates) -> MAVLink 2 bytes (``mavlink_io``
+Encoder) -> ``mavlink_io.decode.Decoder`` -> ``MonitorCore`` -> ``ActionDispatcher`` with a
+``RecordingTransport`` whose callback plays the autopilot with the emulator's command semantics
+(sim/emulator.py ``_command``): Rover HOLD and disarm brake to a stop; Plane MANUAL hands over
+to a simulated pilot who steers on the TRUE position after ``pilot_reaction_s``; AUTO resumes.
+COMMAND_ACKs come back one world step (50 ms) later. Time is the world's clock in int ns.
+"""
+
+from __future__ import annotations
+
+import math
+from collections.abc import Mapping
+from dataclasses import dataclass
+
+from companion.actions import ActionDispatcher, ActionOutcome, RecordingTransport
+from companion.config import MonitorConfig
+from companion.decisions import CycleResult, Requirement
+from companion.scenario import Scenario
+from models.api import Forecaster
+
+_CUSTOM_MODE_FLAG, _ARMED_FLAG = 1, 128
+_MAV_STATE_ACTIVE, _MAV_STATE_STANDBY = 4, 3
+_HE_THR_RAD = math.radians(5.0)
+
+
+@dataclass(frozen=True)
+class AlertRecord:
+    t_s: float
+    severity: int
+    kind: str
+    requirement: str | None
+    text: str
+
+
+@dataclass(frozen=True)
+class ClosedLoopRun:
+    """One simulated taxi run with the monitor in the loop. Times in simulated s from start."""
+
+    seed: int
+    scenario: Scenario
+    profile: str
+    action_enabled: bool
+    duration_s: float
+    first_cte_violation_s: float | None
+    first_he_violation_s: float | None
+    max_abs_cte_m: float
+    max_abs_he_deg: float
+    alerts: tuple[AlertRecord, ...]
+    outcomes: tuple[ActionOutcome, ...]
+    action_applied_s: float | None  # first command the simulated autopilot accepted
+    stopped_s: float | None
+    pilot_s: float | None
+    cycles: int
+    forecast_latency_ms: tuple[float, ...]
+
+    def first_violation_s(self, req: Requirement) -> float | None:
+        return self.first_cte_violation_s if req is Requirement.CTE else self.first_he_violation_s
+
+    def warnings(self, req: Requirement | None = None) -> list[AlertRecord]:
+        """Breach alerts (WARNING or CRITICAL predicted-violation/escalation) of ``req``."""
+        return [
+            a
+            for a in self.alerts
+            if a.kind in ("predicted_violation", "escalation")
+            and (req is None or a.requirement == req.value)
+        ]
+
+
+class _SimAutopilot:
+    """The emulator's command semantics on a TaxiWorld (vehicle 0)."""
+
+    def __init__(self, world, info, pilot_reaction_s: float) -> None:
+        self.world = world
+        self.info = info
+        self.reaction_s = pilot_reaction_s
+        self.custom_mode = info.mode("AUTO")
+        self.armed = True
+        self.pilot_at: float | None = None
+        self.applied_s: float | None = None
+
+    def __call__(self, cmd, t_ns: int):
+        from mavlink_io.commands import MavCmd, MavResult
+        from mavlink_io.messages import CommandAck
+
+        w, t = self.world, t_ns / 1e9
+        result = MavResult.UNSUPPORTED
+        if cmd.command == MavCmd.DO_SET_MODE and int(cmd.params[0]) & _CUSTOM_MODE_FLAG:
+            mode = int(cmd.params[1])
+            name = self.info.mode_name(mode)
+            result = MavResult.FAILED if name.startswith("MODE(") else MavResult.ACCEPTED
+            if result is MavResult.ACCEPTED and mode != self.custom_mode:
+                self.custom_mode = mode
+                if name == "HOLD":
+                    w.brake[0] = True
+                elif name == "MANUAL":
+                    self.pilot_at = t + self.reaction_s
+                elif name == "AUTO":
+                    w.brake[0] = w.pilot[0] = False
+        elif cmd.command == MavCmd.COMPONENT_ARM_DISARM:
+            arm = cmd.params[0] >= 0.5
+            if not arm and self.armed:
+                w.brake[0] = True
+            self.armed = arm
+            result = MavResult.ACCEPTED
+        if result is MavResult.ACCEPTED and self.applied_s is None:
+            self.applied_s = t
+        return CommandAck(int(cmd.command), int(result), 1, 191)
+
+
+def run_closed_loop(
+    seed: int,
+    config: MonitorConfig,
+    forecasters: Mapping[Requirement, Forecaster],
+    action_enabled: bool = True,
+    scenario: Scenario | None = None,
+    duration_s: float | None = None,
+    pilot_reaction_s: float = 1.0,
+    linger_s: float = 3.0,
+    max_s: float = 400.0,
+) -> ClosedLoopRun:
+    """Simulate one taxi run of ``seed`` with the monitor and ``config.action`` in the loop."""
+    from companion.core import MonitorCore
+    from mavlink_io import messages as m
+    from mavlink_io.decode import Decoder
+    from mavlink_io.profiles import profile_info
+    from mavlink_io.wire import Encoder
+    from sim.emulator_telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
+    from sim.scenarios import sample_scenarios
+    from sim.world import TaxiWorld
+
+    scenario = scenario or sample_scenarios(1, seed)[0]
+    world = TaxiWorld([scenario], seed=seed, indices=[0])
+    tel = TelemetryBuilder(world, config.mavlink.estimator)
+    info = profile_info(config.action.profile)
+    enc = Encoder(1, 1)
+    decoder = Decoder(config.mavlink.estimator)
+    core = MonitorCore(config, forecasters)
+    ap = _SimAutopilot(world, info, pilot_reaction_s)
+    transport = RecordingTransport(ap)
+    disp = ActionDispatcher(
+        transport,
+        config.action.profile,
+        config.action.action,
+        enabled=action_enabled,
+        target=(1, 1),
+        own_system=1,
+    )
+    intervals = {k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()}
+    next_due = dict.fromkeys(intervals, 0.0)
+    next_hb = 0.0
+    alerts: list[AlertRecord] = []
+    latencies: list[float] = []
+    n_cycles = 0
+    fc_v = fh_v = None
+    max_c, max_h = abs(float(world.cte_m[0])), abs(float(world.he_rad[0]))
+    stopped_s = pilot_s = ended_s = None
+
+    def handle(r: CycleResult, t_ns: int) -> None:
+        nonlocal n_cycles
+        n_cycles += 1
+        for a in r.alerts:
+            alerts.append(
+                AlertRecord(
+                    t_ns / 1e9,
+                    int(a.severity),
+                    a.kind.value,
+                    a.requirement.value if a.requirement else None,
+                    a.text,
+                )
+            )
+        for f in r.forecasts:
+            latencies.append(f.latency_ns / 1e6)
+        disp.handle(r, t_ns)
+
+    while True:
+        t = world.t_s
+        if duration_s is not None and t >= duration_s:
+            break
+        if ended_s is not None and t >= ended_s + linger_s:
+            break
+        if t >= max_s:
+            break
+        if ap.pilot_at is not None and t >= ap.pilot_at:
+            world.pilot[0] = True
+            ap.pilot_at = None
+            pilot_s = t
+        world.step()
+        tel.after_step()
+        t = world.t_s
+        t_ns = int(round(t * 1e9))
+        c, h = abs(float(world.cte_m[0])), abs(float(world.he_rad[0]))
+        max_c, max_h = max(max_c, c), max(max_h, h)
+        if fc_v is None and c >= 5.0:
+            fc_v = t
+        if fh_v is None and h >= _HE_THR_RAD:
+            fh_v = t
+        if stopped_s is None and bool(world.stopped[0]) and bool(world.brake[0]):
+            stopped_s = t
+        if ended_s is None and (bool(world.done[0]) or stopped_s is not None):
+            ended_s = t
+        out: list = []
+        if t >= next_hb:
+            next_hb = t + 1.0
+            base = _CUSTOM_MODE_FLAG | (_ARMED_FLAG if ap.armed else 0)
+            status = _MAV_STATE_ACTIVE if ap.armed else _MAV_STATE_STANDBY
+            out.append(m.Heartbeat(info.mav_type, info.autopilot, base, ap.custom_mode, status))
+        for mid, iv in intervals.items():
+            if t >= next_due[mid] - 1e-9:
+                next_due[mid] = max(next_due[mid] + iv, t)
+                out.append(tel.message(mid))
+        if world.new_estimate[0]:
+            out.extend(tel.estimator())
+        raw = b"".join(enc.encode(msg) for msg in out)
+        for s in decoder.decode_bytes(raw, t_ns):
+            r = core.feed(s)
+            if r is not None:
+                handle(r, t_ns)
+        r = core.poll(t_ns)
+        if r is not None:
+            handle(r, t_ns)
+        transport.deliver_acks(disp, t_ns)
+        disp.poll(t_ns)
+    return ClosedLoopRun(
+        seed=seed,
+        scenario=scenario,
+        profile=config.action.profile.value,
+        action_enabled=action_enabled,
+        duration_s=world.t_s,
+        first_cte_violation_s=fc_v,
+        first_he_violation_s=fh_v,
+        max_abs_cte_m=max_c,
+        max_abs_he_deg=math.degrees(max_h),
+        alerts=tuple(alerts),
+        outcomes=tuple(disp.outcomes),
+        action_applied_s=ap.applied_s,
+        stopped_s=stopped_s,
+        pilot_s=pilot_s,
+        cycles=n_cycles,
+        forecast_latency_ms=tuple(latencies),
+    )
