@@ -29,6 +29,7 @@ from mavlink_io._mav import mavlink
 from mavlink_io.decode import Decoder
 from mavlink_io.samples import Sample
 from replay.sources import MCAP_MAGIC, SourceStats, _Counter
+from replay.stamps import sanitize
 
 RAW_ENCODING = "mavlink"
 JSON_ENCODING = "json"
@@ -120,66 +121,73 @@ class McapSource:
         )
 
     # -- reading ----------------------------------------------------------------------------
-    def _message(self, m: Message) -> Iterator[Sample]:
-        c = self._c
+    def _item(self, m: Message):
+        """(log_time, (is_raw, bytes or pymavlink message)) of a MAVLink message; None else."""
         if m.channel_id in self._raw:
-            c.stamp(m.log_time)
-            yield from c.decoder.decode_bytes(m.data, m.log_time)
-            return
+            return m.log_time, (True, m.data)
         if m.channel_id not in self._json or self._prefer_raw():
-            return  # raw packets win when both are present: JSON would double-feed the core
+            return None  # raw packets win when both are present: JSON would double-feed
         try:
             obj = json.loads(m.data)
         except ValueError:
             obj = None
-        msg = message_from_json(obj, self._json[m.channel_id]) if isinstance(obj, dict) else None
+        name = self._json[m.channel_id]
+        msg = message_from_json(obj, name) if isinstance(obj, dict) else None
         if msg is None:
-            if (
-                isinstance(obj, dict)
-                and "mavpackettype" not in obj
-                and not self._json[m.channel_id]
-            ):
-                return  # an unnamed JSON channel that is not MAVLink after all
-            c.bad_records += 1
-            return
-        c.stamp(m.log_time)
-        yield from c.decoder.decode(msg, m.log_time)
+            if isinstance(obj, dict) and "mavpackettype" not in obj and not name:
+                return None  # an unnamed JSON channel that is not MAVLink after all
+            self._c.bad_records += 1
+            return None
+        return m.log_time, (False, msg)
 
-    def _records(self, records) -> Iterator[Sample]:
+    def _records(self, records) -> Iterator[tuple[int, tuple]]:
         for r in records:
             if isinstance(r, Schema):
                 self._schemas[r.id] = r
             elif isinstance(r, Channel):
                 self._register(r)
             elif isinstance(r, Message):
-                yield from self._message(r)
+                item = self._item(r)
+                if item is not None:
+                    yield item
+
+    def _stream(self, f) -> Iterator[tuple[int, tuple]]:
+        """MAVLink messages in file order; container damage counted."""
+        c = self._c
+        reader = StreamReader(f, emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT)
+        records = reader.records
+        while True:
+            try:
+                r = next(records)
+            except StopIteration:
+                return
+            except Exception:  # noqa: BLE001 - any container damage ends the readable part
+                # EndOfFile, struct errors, bad magic or lengths: the rest is unreadable.
+                c.truncated += 1
+                return
+            if isinstance(r, Chunk):
+                inner, lost = _split_chunk(r)
+                if inner is None:
+                    c.bad_records += lost
+                    continue
+                yield from self._records(inner)
+            elif isinstance(r, Footer):
+                return
+            else:
+                yield from self._records((r,))
 
     def samples(self) -> Iterator[Sample]:
         c = self._c
+        decoder = c.decoder
         with self.path.open("rb") as f:
             self._f = f
             self._read_summary(f)
-            reader = StreamReader(f, emit_chunks=True, record_size_limit=RECORD_SIZE_LIMIT)
-            records = reader.records
-            while True:
-                try:
-                    r = next(records)
-                except StopIteration:
-                    break
-                except Exception:  # noqa: BLE001 - any container damage ends the readable part
-                    # EndOfFile, struct errors, bad magic or lengths: the rest is unreadable.
-                    c.truncated += 1
-                    break
-                if isinstance(r, Chunk):
-                    inner, lost = _split_chunk(r)
-                    if inner is None:
-                        c.bad_records += lost
-                        continue
-                    yield from self._records(inner)
-                elif isinstance(r, Footer):
-                    break
+            for t_ns, (is_raw, x) in sanitize(self._stream(f), c.stamps):
+                c.stamp(t_ns)
+                if is_raw:
+                    yield from decoder.decode_bytes(x, t_ns)
                 else:
-                    yield from self._records((r,))
+                    yield from decoder.decode(x, t_ns)
         c.require_some()
 
     def position(self) -> int:

@@ -21,6 +21,7 @@ from typing import Protocol
 from mavlink_io.decode import Decoder, EstimatorMapping
 from mavlink_io.samples import Sample
 from replay.errors import LogFormatError
+from replay.stamps import StampStats
 
 MCAP_MAGIC = b"\x89MCAP0\r\n"
 SNIFF_BYTES = 64 * 1024
@@ -39,7 +40,9 @@ class SourceStats:
     crc_errors: int  # the CRC subset of bad_data
     unknown_messages: int  # ids not in the dialect (often a corrupted header)
     truncated: int  # 1 if the file ends inside a packet/record
-    bad_records: int  # container-level losses (MCAP chunk/record undecodable, bad JSON)
+    bad_records: int  # container-level losses (MCAP chunk/record, bad JSON, damaged stamps)
+    clock_steps: int  # recorder clock steps absorbed (replay.stamps), not losses
+    reordered: int  # stamps slightly before their predecessor, clamped
     first_t_ns: int | None
     last_t_ns: int | None
 
@@ -65,6 +68,8 @@ class SourceStats:
             "unknown_messages": self.unknown_messages,
             "truncated": self.truncated,
             "bad_records": self.bad_records,
+            "clock_steps": self.clock_steps,
+            "reordered": self.reordered,
             "duration_s": self.duration_s,
         }
 
@@ -104,6 +109,7 @@ class _Counter:
         self.decoder = decoder
         self.truncated = 0
         self.bad_records = 0
+        self.stamps = StampStats()
         self.first_t_ns: int | None = None
         self.last_t_ns: int | None = None
 
@@ -124,7 +130,9 @@ class _Counter:
             crc_errors=d.crc_errors,
             unknown_messages=d.unknown_messages,
             truncated=self.truncated,
-            bad_records=self.bad_records,
+            bad_records=self.bad_records + self.stamps.dropped,
+            clock_steps=self.stamps.steps,
+            reordered=self.stamps.reordered,
             first_t_ns=self.first_t_ns,
             last_t_ns=self.last_t_ns,
         )

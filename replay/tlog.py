@@ -5,9 +5,8 @@ MAVLink packet (MAVLINK.md). pymavlink (``mavlink_connection(path)``) parses it 
 bytes come back as BAD_DATA messages and parsing resynchronises on the next packet start.
 
 Timestamps are not covered by the packet CRC, so a flipped timestamp byte yields a valid packet
-at a wrong time. A timestamp earlier than the previous one, or more than ``MAX_JUMP_S`` later,
-is counted in ``bad_records`` and its packet skipped: the core needs monotonic time and a replay
-must not jump days ahead on one bad byte.
+at a wrong time, and recorders' wall clocks step: ``replay.stamps.sanitize`` keeps the time the
+core sees monotonic (damaged stamps dropped and counted, clock steps absorbed).
 """
 
 from __future__ import annotations
@@ -19,8 +18,7 @@ from mavlink_io._mav import BAD_DATA_ID, DIALECT, mavutil, new_codec
 from mavlink_io.decode import Decoder
 from mavlink_io.samples import Sample
 from replay.sources import SourceStats, _Counter
-
-MAX_JUMP_S = 24 * 3600.0
+from replay.stamps import sanitize
 
 
 class TlogSource:
@@ -43,29 +41,24 @@ class TlogSource:
         msgs = codec.parse_buffer(head[8:]) or ()
         return any(m.get_msgId() != BAD_DATA_ID for m in msgs)
 
+    def _messages(self, conn) -> Iterator[tuple[int | None, object]]:
+        while True:
+            msg = conn.recv_msg()
+            if msg is None:
+                return
+            if msg.get_msgId() == BAD_DATA_ID:
+                yield None, msg
+            else:
+                # pymavlink stores seconds as float; microseconds < 2**53 round-trip exactly.
+                yield round(msg._timestamp * 1e6) * 1000, msg
+
     def samples(self) -> Iterator[Sample]:
         c = self._c
         decode = c.decoder.decode
         conn = mavutil.mavlink_connection(str(self.path), dialect=DIALECT)
         self._f = conn.f
-        last_us: int | None = None
-        max_jump_us = int(MAX_JUMP_S * 1e6)
         try:
-            while True:
-                msg = conn.recv_msg()
-                if msg is None:
-                    break
-                # pymavlink stores seconds as float; microseconds < 2**53 round-trip exactly.
-                t_us = round(msg._timestamp * 1e6)
-                if msg.get_msgId() == BAD_DATA_ID:
-                    # Stamp garbage with the last good time: it only feeds the counters.
-                    t_us = t_us if last_us is None else last_us
-                elif last_us is not None and not 0 <= t_us - last_us <= max_jump_us:
-                    c.bad_records += 1
-                    continue
-                else:
-                    last_us = t_us
-                t_ns = t_us * 1000
+            for t_ns, msg in sanitize(self._messages(conn), c.stamps):
                 c.stamp(t_ns)
                 yield from decode(msg, t_ns)
             # Bytes left in the parser at end of file: the last packet was cut off.
