@@ -147,14 +147,21 @@ class _Counter:
             )
 
 
-def _registry() -> dict[str, SourceFormat]:
-    # Imported here so that importing replay.sources does not import the mcap package.
-    from replay.mcap_source import McapSource
-    from replay.tlog import TlogSource
+# The registry: format name -> "module:Class" (imported on first use, so that importing this
+# module does not import the mcap package). Order matters: the first format whose sniff()
+# accepts the file's head wins; tlog is last as it has no magic number (recognised by parsing).
+SOURCES: dict[str, str] = {
+    "mcap": "replay.mcap_source:McapSource",
+    "tlog": "replay.tlog:TlogSource",
+}
 
-    # Order matters: the first format whose sniff() accepts the head wins; tlog is last as it
-    # has no magic number (it is recognised by parsing).
-    return {"mcap": McapSource, "tlog": TlogSource}
+
+def source_format(kind: str) -> SourceFormat:
+    """The registered class of format ``kind``."""
+    import importlib
+
+    mod, cls = SOURCES[kind].split(":")
+    return getattr(importlib.import_module(mod), cls)
 
 
 def make_source(path: str | Path, mapping: EstimatorMapping | None = None) -> LogSource:
@@ -170,15 +177,11 @@ def make_source(path: str | Path, mapping: EstimatorMapping | None = None) -> Lo
         head = f.read(SNIFF_BYTES)
     if not head:
         raise LogFormatError(f"{path}: empty file; expected a .tlog or .mcap MAVLink log")
-    for fmt in _registry().values():
+    for kind in SOURCES:
+        fmt = source_format(kind)
         if fmt.sniff(head, path):
             return fmt(path, Decoder(mapping))
     raise LogFormatError(
         f"{path}: not a MAVLink log; expected MCAP magic {MCAP_MAGIC!r} or tlog records "
         f"(8-byte big-endian microsecond timestamp + MAVLink packet), found {head[:8]!r}"
     )
-
-
-def iter_samples(source: LogSource) -> Iterator[Sample]:
-    """``source.samples()``: a convenience for callers that only want the samples."""
-    return source.samples()
