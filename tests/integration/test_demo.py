@@ -1,0 +1,67 @@
+"""`companion demo`: emulator process + monitor on loopback, summary JSON judged from ground
+truth. Uses the analytic test forecaster so the test does not depend on trained artifacts."""
+
+from __future__ import annotations
+
+import json
+import subprocess
+import sys
+
+import pytest
+from _live_util import ENV, write_config
+
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]
+
+KEYS = {
+    "scenario_seed",
+    "warnings",
+    "first_warning_s",
+    "first_violation_s",
+    "lead_time_s",
+    "action",
+    "action_acked",
+    "prevented",
+}
+
+
+def _demo(tmp_path, *extra: str) -> dict:
+    # CTE only: the analytic test model's heading forecasts are too jumpy to stay silent.
+    cfg = write_config(tmp_path / "m.yaml", "ardupilot-rover", he=False)
+    plot = tmp_path / "demo.png"
+    r = subprocess.run(
+        [sys.executable, "-m", "companion.cli", "demo", "--json", "--test-forecaster"]
+        + ["--config", str(cfg)]
+        + ["--speedup", "8", "--profile", "ardupilot-rover", "--plot", str(plot), *extra],
+        capture_output=True,
+        text=True,
+        timeout=140,
+        env=ENV,
+    )
+    assert r.returncode == 0, r.stderr[-3000:]
+    out = [ln for ln in r.stdout.splitlines() if ln.strip()]
+    assert len(out) == 1, r.stdout[-2000:]  # --json: exactly one JSON object on stdout
+    d = json.loads(out[0])
+    assert set(d) >= KEYS
+    assert plot.stat().st_size > 10_000 and d["plot"] == str(plot)
+    return d
+
+
+def test_demo_action_prevents_the_violation_the_counterfactual_has(tmp_path):
+    d = _demo(tmp_path)
+    assert d["scenario_seed"] == 53 and d["violated_requirement"] == "CTE"
+    assert d["counterfactual_violation_s"] is not None
+    assert d["warnings"] >= 1 and d["first_warning_s"] is not None
+    assert d["first_violation_s"] is None  # ground truth: the emulator's true cte stayed < 5 m
+    assert d["lead_time_s"] >= 1.0 and d["lead_time_basis"] == "counterfactual"
+    assert d["action"] == "hold" and d["action_acked"] is True
+    assert d["prevented"] is True and d["max_abs_cte_m"] < 5.0
+
+
+def test_demo_no_action_warns_but_the_violation_happens(tmp_path):
+    d = _demo(tmp_path, "--no-action")
+    assert d["action_enabled"] is False and d["action"] is None and d["action_acked"] is None
+    assert d["prevented"] is False
+    assert d["first_violation_s"] is not None
+    assert abs(d["first_violation_s"] - d["counterfactual_violation_s"]) < 0.2
+    assert d["lead_time_s"] >= 1.0 and d["lead_time_basis"] == "actual"
+    assert d["mode_changes"] == []
