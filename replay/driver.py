@@ -118,6 +118,12 @@ def replay_source(
 ) -> ReplayRun:
     """Replay one opened source through a fresh core. ``progress``: a tqdm bar over the file's
     bytes (None: only when stderr is a terminal)."""
+    for f in forecasters.values():
+        # Sampling forecasters (DeepAR) draw noise from a generator: restart it so a log's
+        # result does not depend on the logs replayed before it in this process.
+        reseed = getattr(f, "reseed", None)
+        if reseed is not None:
+            reseed()
     core = make_core(config, forecasters)
     truth = TruthBuilder()
     bar = None
