@@ -25,10 +25,15 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     p.add_argument("--batch-size", type=int, default=None, help="default: the study's choice")
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate")
     p.add_argument("--grad-clip", type=float, default=None, help="gradient-norm clip")
-    p.add_argument("--preset", default="paper", choices=("paper", "small", "tiny"))
+    p.add_argument(
+        "--preset", default="paper", choices=("paper", "medium", "small", "tiny"), help="model size"
+    )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--patience", type=int, default=None, help="early-stopping patience, epochs")
     p.add_argument("--max-train-windows", type=int, default=None, help="subsample training windows")
+    p.add_argument("--steps-per-epoch", type=int, default=None, help="batches per epoch")
+    p.add_argument("--max-minutes", type=float, default=None, help="wall-clock training budget")
+    p.add_argument("--max-val-windows", type=int, default=20000, help="subsample validation")
     p.add_argument(
         "--y-noise-std", type=float, default=0.0, help="noise on past metric, target units"
     )
@@ -45,6 +50,7 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     e.add_argument("--data", required=True, help="dataset Parquet file")
     e.add_argument("--json", action="store_true", help="print the metrics as one JSON object")
     e.add_argument("--y-noise-std", type=float, default=0.0, help="noise on past metric (ablation)")
+    e.add_argument("--max-episodes", type=int, default=None, help="score only the first N episodes")
     e.add_argument("--samples", type=int, default=None, help="DeepAR sample paths per window")
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--threads", type=int, default=None, help="torch CPU threads")
@@ -72,6 +78,9 @@ def _train(args: argparse.Namespace) -> int:
         device=args.device,
         y_noise_std=args.y_noise_std,
         max_train_windows=args.max_train_windows,
+        max_val_windows=args.max_val_windows,
+        steps_per_epoch=args.steps_per_epoch,
+        max_seconds=None if args.max_minutes is None else 60.0 * args.max_minutes,
         num_threads=args.threads,
         progress=not args.quiet,
     )
@@ -122,6 +131,7 @@ def _evaluate(args: argparse.Namespace) -> int:
         load_dataset(args.data),
         y_noise_std=args.y_noise_std,
         seed=args.seed,
+        max_episodes=args.max_episodes,
         model_info={"path": str(resolve(args.model))},
         data_info={"path": str(args.data)},
     )

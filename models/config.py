@@ -67,6 +67,7 @@ class ModelParams:
 PRESETS: dict[str, dict[str, ModelParams]] = {
     "tft": {
         "paper": ModelParams(hidden_size=160, heads=4, dropout=0.1),
+        "medium": ModelParams(hidden_size=64, heads=4, dropout=0.1),
         "small": ModelParams(hidden_size=40, heads=4, dropout=0.1),
         "tiny": ModelParams(hidden_size=16, heads=2, dropout=0.0),
     },
@@ -105,6 +106,10 @@ class TrainConfig:
       validation loss and keeps the best weights.
     - ``max_train_windows``: if set, a seeded random subset of training windows of that size is
       used (honest subsampling for tight CPU budgets); ``max_val_windows`` likewise.
+    - ``steps_per_epoch``: if set, an "epoch" is this many batches drawn from a continuing
+      shuffled pass (validation and early stopping then run at that cadence);
+    - ``max_seconds``: wall-clock training budget; training stops at the first batch past it
+      (validating once more) and keeps the best weights. Report it when used.
     - ``y_noise_std``: std (target units) of Gaussian noise added to the past safety metric of
       training windows, modelling the monitor's fused estimate instead of ground truth.
     - ``device``: "cpu", "cuda" or "auto" (CUDA when present).
@@ -125,6 +130,8 @@ class TrainConfig:
     patience: int = 3
     max_train_windows: int | None = None
     max_val_windows: int | None = 20000
+    steps_per_epoch: int | None = None
+    max_seconds: float | None = None
     y_noise_std: float = 0.0
     num_threads: int | None = None
     progress: bool = True
@@ -140,7 +147,11 @@ class TrainConfig:
             ("batch_size", self.batch_size >= 1, "an integer >= 1"),
             ("lr", self.lr > 0, "a positive number"),
             ("grad_clip", self.grad_clip > 0, "a positive number"),
-            ("preset", self.preset in PRESETS.get(self.kind, {}), "one of paper, small, tiny"),
+            (
+                "preset",
+                self.preset in PRESETS.get(self.kind, {}),
+                f"one of {sorted(PRESETS.get(self.kind, {}))}",
+            ),
             ("device", self.device in ("cpu", "cuda", "auto"), "'cpu', 'cuda' or 'auto'"),
             ("patience", self.patience >= 1, "an integer >= 1"),
             ("y_noise_std", self.y_noise_std >= 0, ">= 0"),

@@ -108,6 +108,7 @@ def evaluate(
     *,
     y_noise_std: float = 0.0,
     seed: int = 0,
+    max_episodes: int | None = None,
     model_info: dict | None = None,
     data_info: dict | None = None,
 ) -> EvalReport:
@@ -118,8 +119,16 @@ def evaluate(
     """
     spec = forecaster.spec
     k, h, dt = spec.context_length, spec.horizon, float(dataset.dt_s)
-    test = perturb(make_windows(dataset, spec.schema, k, h, Part.TEST), y_noise_std, seed)
-    val = perturb(make_windows(dataset, spec.schema, k, h, Part.VAL), y_noise_std, seed + 1)
+    test_w = make_windows(dataset, spec.schema, k, h, Part.TEST)
+    val_w = make_windows(dataset, spec.schema, k, h, Part.VAL)
+    n_episodes = dataset.n_episodes
+    if max_episodes is not None and max_episodes < n_episodes:
+        keep = np.unique(test_w.episode)[:max_episodes]
+        test_w = test_w.subset(np.flatnonzero(np.isin(test_w.episode, keep)))
+        val_w = val_w.subset(np.flatnonzero(np.isin(val_w.episode, keep)))
+        n_episodes = int(len(keep))
+    test = perturb(test_w, y_noise_std, seed)
+    val = perturb(val_w, y_noise_std, seed + 1)
     pred = forecaster.predict_batch(test.batch())  # (N, h, Q)
     actual = test.y_future.max(1) >= 0
     y_now, y_next = test.y_past[:, -1], test.y_future[:, 0]
@@ -146,7 +155,7 @@ def evaluate(
     }
     data = {
         "seed": dataset.seed,
-        "n_episodes": dataset.n_episodes,
+        "n_episodes": n_episodes,
         "part": "test",
         "episodes_with_violation": int(len(np.unique(test.episode[actual]))),
         **(data_info or {}),

@@ -107,6 +107,7 @@ class TorchForecaster:
         with torch.inference_mode(), warnings.catch_warnings():
             # shape checks inside nn.RNN are constant for fixed feature sizes; not a problem
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
+            warnings.simplefilter("ignore", DeprecationWarning)  # trace: still the right tool here
             if self._split:
                 ctx = self.module.static_contexts(example[2], example[3])
                 traced = torch.jit.trace_module(

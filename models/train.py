@@ -130,16 +130,16 @@ def train(config: TrainConfig, dataset) -> TrainResult:
     opt = torch.optim.Adam(module.parameters(), lr=config.lr)
     gen = torch.Generator().manual_seed(config.seed)
     n = len(train_w)
-    n_batches = math.ceil(n / config.batch_size)
+    n_batches = config.steps_per_epoch or math.ceil(n / config.batch_size)
     history: list[EpochStats] = []
     best = (math.inf, 0, copy.deepcopy(module.state_dict()))
     from tqdm import tqdm
 
+    perm, pos, out_of_time = torch.randperm(n, generator=gen), 0, False
     for epoch in range(1, config.epochs + 1):
         t0 = time.perf_counter()
         module.train()
-        perm = torch.randperm(n, generator=gen).to(device)
-        running = 0.0
+        running, done = 0.0, 0
         bar = tqdm(
             range(n_batches),
             desc=f"{config.kind}/{config.target} epoch {epoch}",
@@ -148,7 +148,10 @@ def train(config: TrainConfig, dataset) -> TrainResult:
             mininterval=2.0,
         )
         for j in bar:
-            idx = perm[j * config.batch_size : (j + 1) * config.batch_size]
+            if pos >= n:  # continuing pass: reshuffle when exhausted
+                perm, pos = torch.randperm(n, generator=gen), 0
+            idx = perm[pos : pos + config.batch_size].to(device)
+            pos += config.batch_size
             batch = {key: v[idx] for key, v in train_t.items()}
             if noise_std > 0:
                 batch["y_past"] = batch["y_past"] + noise_std * torch.randn_like(batch["y_past"])
@@ -158,17 +161,24 @@ def train(config: TrainConfig, dataset) -> TrainResult:
             torch.nn.utils.clip_grad_norm_(module.parameters(), config.grad_clip)
             opt.step()
             running += float(loss.detach())
-            if j % 50 == 0:
-                bar.set_postfix(loss=f"{running / (j + 1):.4f}")
-        val_loss = _mean_loss(module, val_t, 4096)
+            done += 1
+            if j % 20 == 0:
+                bar.set_postfix(loss=f"{running / done:.4f}")
+            if config.max_seconds and time.perf_counter() - t_start > config.max_seconds:
+                out_of_time = True
+                break
+        bar.close()
+        val_loss = _mean_loss(module, val_t, 2048)
         history.append(
-            EpochStats(epoch, running / n_batches, val_loss, time.perf_counter() - t0, n_batches)
+            EpochStats(epoch, running / max(1, done), val_loss, time.perf_counter() - t0, done)
         )
         if not math.isfinite(val_loss):
             raise ModelError(f"training diverged at epoch {epoch} (validation loss {val_loss})")
         if val_loss < best[0]:
             best = (val_loss, epoch, copy.deepcopy(module.state_dict()))
-        elif epoch - best[1] >= config.patience:
+        elif epoch - best[1] >= config.patience or out_of_time:
+            break
+        if out_of_time:
             break
     module.load_state_dict(best[2])
     module = module.cpu().eval()
@@ -181,6 +191,7 @@ def train(config: TrainConfig, dataset) -> TrainResult:
         "n_train_windows": len(train_w),
         "n_val_windows": len(val_w),
         "best_epoch": best[1],
+        "stopped_by_time_budget": out_of_time,
         "best_val_loss": best[0],
         "train_seconds": round(train_seconds, 1),
         "history": [

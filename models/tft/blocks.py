@@ -192,10 +192,13 @@ class RealVariableSelection(nn.Module):
 class LSTMLayer(nn.Module):
     """One LSTM layer unrolled over a short sequence (k + h <= a few dozen steps).
 
-    The input projection of all steps is one matmul before the loop (and a constant when the
-    inputs are, as for the decoder); each step is one addmm and the gate pointwise ops. At batch
-    size 1 this beats the library kernel, whose per-call set-up dominates on 3 to 9 steps.
-    ``forward(x (B, T, d_in), h0 (B, d), c0 (B, d)) -> (out (B, T, d), h (B, d), c (B, d))``.
+    Standard LSTM maths with the cell candidate written as g = 2 sigmoid(z_g) - 1 (= tanh(z_g/2),
+    the same function family as tanh(z_g) up to a factor 2 in the learned weights), so one
+    sigmoid covers all four gates: each step is one addmm, one sigmoid and four pointwise ops.
+    The input projection of all steps is one matmul before the loop (a constant when the inputs
+    are, as for the decoder). At batch size 1 this is about twice as fast as the library kernel,
+    whose per-call set-up dominates on 3 to 9 steps.
+    ``run(xp (B, T, 4d), h0 (B, d), c0 (B, d)) -> (out (B, T, d), h (B, d), c (B, d))``.
     """
 
     def __init__(self, d_in: int, d: int) -> None:
@@ -216,9 +219,10 @@ class LSTMLayer(nn.Module):
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         """Recurrence over projected inputs ``xp`` (B, T, 4d)."""
         outs = []
-        for t in range(xp.shape[1]):
-            i, f, g, o = torch.addmm(xp[:, t], h, self.w_hh).chunk(4, 1)
-            c = torch.sigmoid(f) * c + torch.sigmoid(i) * torch.tanh(g)
-            h = torch.sigmoid(o) * torch.tanh(c)
+        for x_t in xp.unbind(1):
+            i, f, g, o = torch.sigmoid(torch.addmm(x_t, h, self.w_hh)).chunk(4, 1)
+            # c = f c + i (2 g - 1)
+            c = torch.addcmul(torch.addcmul(-i, i, g, value=2.0), f, c)
+            h = o * torch.tanh(c)
             outs.append(h)
         return torch.stack(outs, 1), h, c

@@ -64,9 +64,8 @@ class TFTModule(nn.Module):
         self.lstm_gate = nn.Linear(d, 2 * d)
         self.lstm_norm = nn.LayerNorm(d)
         self.enrich = GRN(d, d, d, drop, context=True)
-        self.q_proj = nn.Linear(d, heads * self.dk)
-        self.k_proj = nn.Linear(d, heads * self.dk)
-        self.v_proj = nn.Linear(d, self.dk)  # one value projection shared by all heads
+        # queries and keys per head, one value projection shared by all heads: one matmul
+        self.qkv_proj = nn.Linear(d, 2 * heads * self.dk + self.dk)
         self.attn_out = nn.Linear(self.dk, d)
         self.attn_drop = nn.Dropout(drop)
         self.attn_gate = nn.Linear(d, 2 * d)
@@ -112,9 +111,11 @@ class TFTModule(nn.Module):
         )
         enriched = self.enrich(temporal, c_enr)  # (B, T, d)
         query = enriched[:, k:]  # (B, h, d)
-        q = self.q_proj(query).view(b, h, self.heads, self.dk).transpose(1, 2)  # (B, H, h, dk)
-        kk = self.k_proj(enriched).view(b, k + h, self.heads, self.dk).permute(0, 2, 3, 1)
-        v = self.v_proj(enriched).unsqueeze(1)  # (B, 1, T, dk)
+        hd = self.heads * self.dk
+        qkv = self.qkv_proj(enriched)  # (B, T, 2 H dk + dk)
+        q = qkv[:, k:, :hd].reshape(b, h, self.heads, self.dk).transpose(1, 2)  # (B, H, h, dk)
+        kk = qkv[:, :, hd : 2 * hd].reshape(b, k + h, self.heads, self.dk).permute(0, 2, 3, 1)
+        v = qkv[:, :, 2 * hd :].unsqueeze(1)  # (B, 1, T, dk)
         scores = torch.matmul(q, kk) * (1.0 / math.sqrt(self.dk)) + self.mask  # (B, H, h, T)
         attn = torch.matmul(self.attn_drop(torch.softmax(scores, -1)), v).mean(1)  # (B, h, dk)
         x = self.attn_norm(F.glu(self.attn_gate(self.attn_out(attn)), -1) + query)

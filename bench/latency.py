@@ -1,0 +1,248 @@
+"""Single-window inference latency of the four forecasters on ONE CPU thread, side by side with
+pytorch-forecasting's TemporalFusionTransformer of the same size (development-only dependency).
+
+    python -m bench.latency --json
+
+prints one JSON object keyed by model name (``tft``, ``mqcnn``, ``seq2seq``, ``deepar``,
+``pytorch_forecasting_tft`` = its user-facing ``predict`` on a one-window frame,
+``pytorch_forecasting_tft_forward`` = a bare forward on a prepared batch), each with ``p50_ms``,
+``p99_ms``, ``mean_ms``, ``param_mb`` (parameter memory, MiB), ``peak_rss_increase_mb`` (peak
+resident memory of the measuring process above its post-import level, MiB) and ``n`` calls.
+Our models are measured through ``Forecaster.predict`` (normalisation, TorchScript, output
+de-normalisation included) at the study's sizes (TFT state 160, 4 heads; h = 3, cm = 3) with
+untrained weights (latency does not depend on their values). ``tft`` uses the static-context
+cache the live monitor gets for free within an episode; ``p50_ms_no_cache`` / ``p99_ms_no_cache``
+recompute the static part on every call. Each model runs in its own subprocess so peak memory is
+its own.
+"""
+
+from __future__ import annotations
+
+import argparse
+import contextlib
+import json
+import os
+import subprocess
+import sys
+import time
+
+OURS = ("tft", "mqcnn", "seq2seq", "deepar")
+PF = ("pytorch_forecasting_tft_forward", "pytorch_forecasting_tft")
+K, H = 9, 3
+
+
+def _one_thread() -> None:
+    import torch
+
+    torch.set_num_threads(1)
+    with contextlib.suppress(RuntimeError):
+        torch.set_num_interop_threads(1)
+
+
+def _rss_mb() -> float:
+    import psutil
+
+    return psutil.Process().memory_info().rss / 2**20
+
+
+def _peak_mb() -> float:
+    import resource
+
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024  # KiB on Linux
+
+
+def _timed(fn, n: int, warmup: int, before=None) -> dict:
+    import numpy as np
+
+    for _ in range(warmup):
+        if before:
+            before()
+        fn()
+    ts = np.empty(n)
+    for i in range(n):
+        if before:
+            before()
+        t0 = time.perf_counter()
+        fn()
+        ts[i] = time.perf_counter() - t0
+    ms = ts * 1e3
+    return {
+        "p50_ms": round(float(np.percentile(ms, 50)), 4),
+        "p99_ms": round(float(np.percentile(ms, 99)), 4),
+        "mean_ms": round(float(ms.mean()), 4),
+        "n": n,
+    }
+
+
+def _param_mb(module) -> float:
+    return round(sum(p.numel() * p.element_size() for p in module.parameters()) / 2**20, 3)
+
+
+def _ours(kind: str, n: int) -> dict:
+    import numpy as np
+
+    from models.api import QUANTILES, FeatureSchema, ForecastSpec, Window
+    from models.artifact import dims_for
+    from models.config import PRESETS
+    from models.registry import build_module
+    from models.runtime import TorchForecaster
+    from models.synthetic import make_dataset
+    from models.windowing import Normalizer, Part, make_windows
+
+    ds = make_dataset(4, 60, seed=0)
+    schema = FeatureSchema.for_target("cte")
+    w = make_windows(ds, schema, K, H, Part.TEST)
+    window = Window(w.y_past[0], w.past_real[0], w.static_cat[0], w.static_real[0])
+    base = _rss_mb()
+    spec = ForecastSpec(kind, "cte", H, K // H, 1.0, QUANTILES, schema)
+    params = PRESETS[kind]["paper"]
+    module = build_module(kind, dims_for(spec), params)
+    fc = TorchForecaster(module, spec, Normalizer.fit(ds, schema), params=params)
+    out = fc.predict(window)
+    assert out.shape == (H, len(QUANTILES)) and np.all(np.diff(out, axis=-1) >= 0)
+    res = _timed(lambda: fc.predict(window), n, warmup=max(50, n // 10))
+    if kind == "tft":
+        nc = _timed(lambda: fc.predict(window), n, warmup=50, before=fc.clear_cache)
+        res["p50_ms_no_cache"], res["p99_ms_no_cache"] = nc["p50_ms"], nc["p99_ms"]
+    res["param_mb"] = _param_mb(module)
+    res["n_params"] = int(sum(p.numel() for p in module.parameters()))
+    if kind == "deepar":
+        res["n_samples"] = fc.n_samples
+    res["peak_rss_increase_mb"] = round(_peak_mb() - base, 1)
+    return res
+
+
+def _pf(name: str, n: int) -> dict:
+    import warnings
+
+    warnings.filterwarnings("ignore")
+    import logging
+
+    logging.disable(logging.WARNING)
+    import numpy as np
+    import pandas as pd
+    import torch
+    from pytorch_forecasting import TemporalFusionTransformer, TimeSeriesDataSet
+    from pytorch_forecasting.metrics import QuantileLoss
+
+    from models.api import QUANTILES
+
+    rng = np.random.default_rng(0)
+    rows = []
+    for s in range(8):
+        y = np.cumsum(rng.normal(0, 0.3, 40)) - 3
+        for t in range(40):
+            rows.append(
+                {
+                    "series": str(s),
+                    "time_idx": t,
+                    "y": float(y[t]),
+                    "cte_est": float(y[t] + rng.normal()),
+                    "he_est": float(rng.normal()),
+                    "period": str(s % 3),
+                    "cloud": str(s % 4),
+                    "start_cte": float(s),
+                    "start_he": float(-s),
+                }
+            )
+    df = pd.DataFrame(rows)
+    ds = TimeSeriesDataSet(
+        df,
+        time_idx="time_idx",
+        target="y",
+        group_ids=["series"],
+        max_encoder_length=K,
+        min_encoder_length=K,
+        max_prediction_length=H,
+        min_prediction_length=H,
+        static_categoricals=["period", "cloud"],
+        static_reals=["start_cte", "start_he"],
+        time_varying_unknown_reals=["y", "cte_est", "he_est"],
+        add_relative_time_idx=True,
+    )
+    base = _rss_mb()
+    model = TemporalFusionTransformer.from_dataset(
+        ds,
+        hidden_size=160,
+        attention_head_size=4,
+        dropout=0.1,
+        hidden_continuous_size=160,
+        loss=QuantileLoss(quantiles=list(QUANTILES)),
+    )
+    model.eval()
+    one = df[df.series == "0"].iloc[-(K + H) :]
+    if name == "pytorch_forecasting_tft":
+        kwargs = {
+            "accelerator": "cpu",
+            "logger": False,
+            "enable_progress_bar": False,
+            "enable_model_summary": False,
+        }
+
+        def call():
+            return model.predict(one, mode="quantiles", trainer_kwargs=kwargs)
+
+        out = call()
+        assert tuple(out.shape) == (1, H, len(QUANTILES)), out.shape
+        res = _timed(call, n, warmup=5)
+    else:
+        pred_ds = TimeSeriesDataSet.from_dataset(ds, one, predict=True)
+        x, _ = next(iter(pred_ds.to_dataloader(batch_size=1, train=False)))
+
+        def call():
+            with torch.inference_mode():
+                return model(x)
+
+        assert tuple(call()["prediction"].shape) == (1, H, len(QUANTILES))
+        res = _timed(call, n, warmup=50)
+    res["param_mb"] = _param_mb(model)
+    res["n_params"] = int(sum(p.numel() for p in model.parameters()))
+    res["peak_rss_increase_mb"] = round(_peak_mb() - base, 1)
+    return res
+
+
+def _worker(name: str, n: int) -> dict:
+    _one_thread()
+    return _ours(name, n) if name in OURS else _pf(name, n)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--json", action="store_true", help="print one JSON object (the default)")
+    ap.add_argument("--n", type=int, default=2000, help="timed calls per model (ours)")
+    ap.add_argument(
+        "--n-pf-predict", type=int, default=40, help="timed pytorch-forecasting predicts"
+    )
+    ap.add_argument("--models", default=",".join(OURS + PF), help="comma-separated subset")
+    ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
+    args = ap.parse_args(argv)
+    if args.worker:
+        sys.stdout.write(json.dumps(_worker(args.worker, args.n)) + "\n")
+        return 0
+    env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1"}
+    out: dict = {}
+    for name in args.models.split(","):
+        n = args.n_pf_predict if name == "pytorch_forecasting_tft" else args.n
+        cmd = [sys.executable, "-m", "bench.latency", "--worker", name, "--n", str(n)]
+        proc = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=900)
+        if proc.returncode != 0:
+            tail = (proc.stderr.strip().splitlines() or ["?"])[-1]
+            out[name] = {"error": tail[:300]}
+            continue
+        out[name] = json.loads(proc.stdout.strip().splitlines()[-1])
+    tft, pf, pff = out.get("tft", {}), out.get("pytorch_forecasting_tft", {}), out.get(PF[0], {})
+    if "p50_ms" in tft and "p50_ms" in pf:
+        out["tft"]["speedup_vs_pf_predict_p50"] = round(pf["p50_ms"] / tft["p50_ms"], 1)
+    if "p50_ms" in tft and "p50_ms" in pff:
+        out["tft"]["speedup_vs_pf_forward_p50"] = round(pff["p50_ms"] / tft["p50_ms"], 1)
+        if "p50_ms_no_cache" in tft:
+            out["tft"]["speedup_vs_pf_forward_p50_no_cache"] = round(
+                pff["p50_ms"] / tft["p50_ms_no_cache"], 1
+            )
+    out["_env"] = {"threads": 1, "cpu_count": os.cpu_count(), "load_avg_1m": os.getloadavg()[0]}
+    sys.stdout.write(json.dumps(out, indent=2) + "\n")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
