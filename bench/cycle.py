@@ -5,13 +5,16 @@ on one thread.
 
 Inputs are what the emulator sends for simulated taxi runs (sim world + the emulator's telemetry
 builder at its rates: GLOBAL_POSITION_INT and ATTITUDE 10 Hz, VFR_HUD 4 Hz, GPS_RAW_INT 5 Hz,
-SYSTEM_TIME 4 Hz, EKF 2 Hz, estimator 1 Hz), pre-decoded into typed samples. One cycle = feeding
-every sample since the previous cycle plus the estimator output that triggers it (fusion,
-tracker, windows, both forecasts, policy, health); its wall time is measured with
-``perf_counter_ns``. Reported over the cycles that ran both forecasts.
+SYSTEM_TIME 4 Hz, EKF 2 Hz, estimator 1 Hz), decoded into typed samples. One control cycle = the
+``MonitorCore.feed`` of the estimator output that returns the decision (fusion propagated to its
+time, episode tracker, windows, both forecasts, policy, health), timed with ``perf_counter_ns``
+over the cycles that ran both forecasts. Telemetry samples are fused as they arrive, between
+cycles; their per-sample cost is reported apart (``telemetry_sample_us_*``) and is inside
+``cpu_share_10hz``.
 
-- ``p50_ms``, ``p99_ms``, ``max_ms``: per forecasting cycle.
-- ``rss_mb``: resident memory of this process after the models are loaded and the run is done.
+- ``p50_ms``, ``p99_ms``, ``max_ms``: per control cycle (samples in -> decision out).
+- ``rss_mb``: resident memory of this process after the models are loaded and the run is done
+  (``uss_mb``: the part unique to it, without shared library pages).
 - ``cpu_share_10hz``: process CPU seconds per simulated second of telemetry for the whole
   monitor path (MAVLink bytes -> Decoder -> core), i.e. the share of one core at real time.
 - with ``--live-seconds S``: ``cpu_share_live`` and ``rss_mb_live_process``, the measured CPU
@@ -65,9 +68,9 @@ def _episode_bytes(seed: int, cfg):
     return steps, w.t_s
 
 
-def _live_cpu_share(seconds: float, test_forecaster: bool) -> tuple[float, float]:
-    """(CPU share, peak RSS MB) of a real `companion --conn` process beside a real-time
-    emulator."""
+def _live_cpu_share(seconds: float, test_forecaster: bool):
+    """(CPU share, (RSS MB, USS MB)) of a real `companion --conn` process beside a real-time
+    emulator, measured over ``seconds`` after a start-up pause."""
     import psutil
 
     from companion.demo import free_udp_port
@@ -90,7 +93,7 @@ def _live_cpu_share(seconds: float, test_forecaster: bool) -> tuple[float, float
         time.sleep(seconds)
         c1 = sum(proc.cpu_times()[:2])
         share = (c1 - c0) / (time.monotonic() - t0)
-        rss = proc.memory_info().rss / 2**20
+        rss = proc.memory_info().rss / 2**20, proc.memory_full_info().uss / 2**20
     finally:
         for p in (mon, emu):
             p.terminate()
@@ -123,26 +126,25 @@ def main(argv=None) -> int:
     cfg = default_config()
     fc, names = load_forecasters(cfg, args.test_forecaster)
     episodes = [_episode_bytes(1000 + i, cfg) for i in range(args.episodes)]
-    # Pre-decode (typed samples in) for the per-cycle timing.
+    # Typed samples in, decision out: each sample's feed() timed on its own. The control cycle
+    # is the feed() of the estimator output that returns the CycleResult (fusion propagated to
+    # its time, tracker, windows, both forecasts, policy, health); telemetry samples are fused
+    # as they arrive, between cycles, and are reported apart.
     cycle_ms: list[float] = []
+    other_us: list[float] = []
     for steps, _dur in episodes:
         core = MonitorCore(cfg, fc)
         dec = Decoder(cfg.mavlink.estimator)
-        pending = []
         for t_ns, raw in steps:
-            pending.extend(dec.decode_bytes(raw, t_ns))
-            if not any(type(s).__name__ == "EstimatorOutput" for s in pending):
-                continue
-            t0 = time.perf_counter_ns()
-            result = None
-            for s in pending:
+            for s in dec.decode_bytes(raw, t_ns):
+                t0 = time.perf_counter_ns()
                 r = core.feed(s)
-                result = r or result
+                dt = time.perf_counter_ns() - t0
+                if r is not None and len(r.forecasts) == 2:
+                    cycle_ms.append(dt / 1e6)
+                elif r is None:
+                    other_us.append(dt / 1e3)
             core.poll(t_ns)
-            dt = time.perf_counter_ns() - t0
-            pending = []
-            if result is not None and len(result.forecasts) == 2:
-                cycle_ms.append(dt / 1e6)
     # Whole path from bytes, for the CPU share.
     sim_s = 0.0
     cpu0 = time.process_time()
@@ -166,7 +168,11 @@ def main(argv=None) -> int:
         "p50_ms": round(cycle_ms[n // 2], 3) if n else None,
         "p99_ms": round(cycle_ms[min(n - 1, int(0.99 * n))], 3) if n else None,
         "max_ms": round(cycle_ms[-1], 3) if n else None,
+        "telemetry_sample_us_p50": round(sorted(other_us)[len(other_us) // 2], 1),
+        "telemetry_sample_us_p99": round(sorted(other_us)[int(0.99 * len(other_us))], 1),
+        "slowest_ms": [round(x, 3) for x in cycle_ms[-3:]],
         "rss_mb": round(psutil.Process().memory_info().rss / 2**20, 1),
+        "uss_mb": round(psutil.Process().memory_full_info().uss / 2**20, 1),
         "cpu_share_10hz": round(cpu / sim_s, 4),
         "telemetry_s": round(sim_s, 1),
         "goals": {},
@@ -174,7 +180,8 @@ def main(argv=None) -> int:
     if args.live_seconds > 0:
         share, rss = _live_cpu_share(args.live_seconds, args.test_forecaster)
         out["cpu_share_live"] = round(share, 4)
-        out["rss_mb_live_process"] = round(rss, 1)
+        out["rss_mb_live_process"] = round(rss[0], 1)
+        out["uss_mb_live_process"] = round(rss[1], 1)
     out["goals"] = {
         "p99_le_2ms": out["p99_ms"] is not None and out["p99_ms"] <= 2.0,
         "rss_le_300mb": out["rss_mb"] <= 300,
