@@ -22,14 +22,18 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable, Mapping
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import IO
 
-from companion.actions import ActionDispatcher, ActionOutcome, LinkTransport
+from companion.actions import ActionDispatcher, LinkTransport
 from companion.config import MonitorConfig
 from companion.cyclelog import CycleLogWriter
 from companion.decisions import AlertKind, CycleResult, Requirement, Severity
+from companion.live_io import McapRecorder, RecordingLink, TlogRecorder, is_vehicle
+from companion.live_summary import LiveSummary, SentAlert, format_cycle
 from models.api import Forecaster
+
+__all__ = ["LiveMonitor", "LiveOptions", "LiveSummary", "format_cycle", "load_forecasters"]
 
 _RECV_WAIT_S = 0.01  # longest blocking wait for packets: bounds the loop's reaction time
 
@@ -49,79 +53,6 @@ class LiveOptions:
     link_lost_s: float = 3.0  # no autopilot HEARTBEAT this long -> "link lost" event
     record_tlog: str | None = None
     record_mcap: str | None = None
-
-
-@dataclass(frozen=True)
-class SentAlert:
-    t_ns: int
-    severity: int
-    kind: str
-    requirement: str | None
-    text: str
-
-
-@dataclass(frozen=True)
-class LiveSummary:
-    """What one live run did. Times are driver-clock ns since the run started."""
-
-    conn: str
-    wall_s: float
-    cycles: int
-    autopilot: tuple[int, int] | None
-    warnings: int  # predicted-violation WARNINGs
-    criticals: int  # escalations (CRITICAL, with the action request)
-    health_alerts: int  # health issues raised (WARNING or worse)
-    alerts: tuple[SentAlert, ...]
-    actions: tuple[ActionOutcome, ...]
-    heartbeats_sent: int
-    stream_requests: int
-    stream_rerequests: int
-    stream_method: str | None
-    packets_received: int
-    bad_input: dict[str, int]
-    health_final: str | None
-    health_issues_seen: tuple[str, ...]
-    stopped_by: str
-    events: tuple[tuple[int, str, str], ...] = field(default=())
-
-    @property
-    def first_warning_ns(self) -> int | None:
-        ts = [a.t_ns for a in self.alerts if a.kind in ("predicted_violation", "escalation")]
-        return min(ts) if ts else None
-
-    def to_json_dict(self) -> dict:
-        d = asdict(self)
-        d["actions"] = [
-            {
-                "t_ns": a.t_ns,
-                "requirement": a.requirement.value,
-                "action": a.action.value,
-                "command": a.command,
-                "result": a.result.name if a.result is not None else None,
-                "attempts": a.attempts,
-                "done_t_ns": a.done_t_ns,
-                "suppressed": a.suppressed,
-            }
-            for a in self.actions
-        ]
-        d["first_warning_ns"] = self.first_warning_ns
-        return d
-
-    def line(self) -> str:
-        """The one-line summary printed when the run ends."""
-        acts = ", ".join(
-            f"{a.action.value.upper()} {'suppressed' if a.suppressed else a.result.name if a.result else 'pending'}"
-            for a in self.actions
-        )
-        bad = ", ".join(f"{k} {v}" for k, v in self.bad_input.items() if v) or "none"
-        ap = f"{self.autopilot[0]}/{self.autopilot[1]}" if self.autopilot else "never heard"
-        return (
-            f"companion: {self.cycles} cycles in {self.wall_s:.1f} s; autopilot {ap}; "
-            f"{self.warnings} breach WARNING, {self.criticals} CRITICAL, "
-            f"{self.health_alerts} health alert(s); "
-            f"actions: {acts or 'none'}; bad input: {bad}; health {self.health_final}; "
-            f"stopped by {self.stopped_by}"
-        )
 
 
 _BAD_KEYS = ("bad_data", "no_fix_positions", "foreign_heartbeats", "foreign_messages")
@@ -169,8 +100,9 @@ class LiveMonitor:
 
     # -- clock ------------------------------------------------------------------------------------
     def now_ns(self) -> int:
-        """Driver clock: ns since start, scaled by ``time_scale`` (1: the monotonic clock)."""
-        return int((self._wall_ns() - self._wall0) * self.options.time_scale)
+        """Driver clock: ns since start, scaled by ``time_scale`` (1: the monotonic clock),
+        in whole microseconds so a tlog (us stamps) replays with exactly these times."""
+        return int((self._wall_ns() - self._wall0) * self.options.time_scale) // 1000 * 1000
 
     def stop(self, reason: str = "stop") -> None:
         """Ask :meth:`run` to return after the current iteration (signal-handler safe)."""
@@ -191,11 +123,15 @@ class LiveMonitor:
 
         cfg, opt = self.config, self.options
         comp = check_component_id(cfg.mavlink.component_id)
-        tlog = TlogWriter(opt.record_tlog) if opt.record_tlog else None
-        mcap = _McapRecorder(opt.record_mcap) if opt.record_mcap else None
-        recorders = [r for r in (tlog, mcap) if r is not None]
-        record = (lambda raw: [r(raw) for r in recorders]) if recorders else None
-        link = MavlinkLink(opt.conn, opt.system_id or 1, comp, recorder=record)
+        # Logs are stamped with the driver clock (plus the Unix time at start), the same t the
+        # core saw, so `companion replay` of a recording repeats the live decisions.
+        epoch_ns = time.time_ns() // 1000 * 1000
+        tlog = TlogRecorder(TlogWriter(opt.record_tlog), epoch_ns) if opt.record_tlog else None
+        mcap = McapRecorder(opt.record_mcap, epoch_ns) if opt.record_mcap else None
+        self._recorders = [r for r in (tlog, mcap) if r is not None]
+        link = RecordingLink(
+            MavlinkLink(opt.conn, opt.system_id or 1, comp), self._recorders, self.now_ns
+        )
         try:
             if cfg.mavlink.signing_key is not None:
                 from mavlink_io.signing import load_signing_key
@@ -213,7 +149,7 @@ class LiveMonitor:
             return self._loop(link, decoder, dispatcher, heartbeat)
         finally:
             link.close()
-            for r in recorders:
+            for r in self._recorders:
                 r.close()
             if self._log is not None:
                 self._log.close()
@@ -235,10 +171,13 @@ class LiveMonitor:
         while self._stop_reason is None:
             pkts = link.recv(timeout_s=_RECV_WAIT_S)
             wall = self._wall_ns()
+            # One receive time per batch: its samples are fed, then the core is polled at that
+            # time (replay.driver does the same with a log's stamps).
+            t = self.now_ns()
             if pkts:
                 last_rx_wall = wall
+                link.record_received(pkts, t)
             for pkt in pkts:
-                t = self.now_ns()
                 samples = decoder.decode(pkt, t)
                 if (
                     autopilot is not None
@@ -246,7 +185,7 @@ class LiveMonitor:
                     and (pkt.src_system, pkt.src_component) != autopilot
                     and opt.system_id is None
                     and (last_ap_hb is None or t - last_ap_hb > opt.link_lost_s * 1e9)
-                    and _is_vehicle(pkt)
+                    and is_vehicle(pkt)
                 ):
                     # The first heartbeat may have come from the wrong vehicle (or the
                     # autopilot rebooted with another id): follow the one that is alive.
@@ -277,7 +216,7 @@ class LiveMonitor:
                     result = self.core.feed(s)
                     if result is not None:
                         self._handle(result, dispatcher, t)
-            now = self.now_ns()
+            now = t
             result = self.core.poll(now)
             if result is not None:
                 self._handle(result, dispatcher, now)
@@ -376,66 +315,6 @@ class LiveMonitor:
         text = "Link: " + " ".join(f"{v} {short[k]}" for k, v in delta.items() if v)
         self._event(now_ns, "bad-input", text)
         dispatcher.transport.send_statustext(int(Severity.NOTICE), text[:50], now_ns)
-
-
-# HEARTBEAT types that are never the vehicle's autopilot (GCS, onboard computer, gimbal, ADS-B,
-# camera) and MAV_AUTOPILOT_INVALID: the same rule as mavlink_io.decode uses to learn it.
-_NOT_VEHICLE_TYPES = frozenset({6, 18, 26, 27, 30})
-_MAV_AUTOPILOT_INVALID = 8
-
-
-def _is_vehicle(pkt) -> bool:
-    f = pkt.fields()
-    return f.get("type") not in _NOT_VEHICLE_TYPES and f.get("autopilot") != _MAV_AUTOPILOT_INVALID
-
-
-class _McapRecorder:
-    """Raw packets, sent and received, on MCAP channel ``/mavlink/raw`` with message encoding
-    ``mavlink`` and log time = wall-clock ns (the lossless layout replay/mcap_source reads, the
-    same as replay.mcap_out.write_raw_mcap writes offline)."""
-
-    def __init__(self, path: str) -> None:
-        from mcap.writer import Writer
-
-        self._f = open(path, "wb")  # noqa: SIM115 - closed by close()
-        self._w = Writer(self._f)
-        self._w.start(profile="", library="companion-monitor")
-        self._ch = self._w.register_channel(
-            topic="/mavlink/raw", message_encoding="mavlink", schema_id=0
-        )
-        self._seq = 0
-
-    def __call__(self, raw: bytes) -> None:
-        t = time.time_ns()
-        self._w.add_message(self._ch, log_time=t, data=raw, publish_time=t, sequence=self._seq)
-        self._seq += 1
-
-    def close(self) -> None:
-        self._w.finish()
-        self._f.close()
-
-
-def format_cycle(result: CycleResult, t_ns: int | None = None) -> str:
-    """One console line per cycle: time, per requirement the metric y, the forecast band
-    (lowest to decision-quantile max over the horizon) and the policy state; alerts appended."""
-    t = (result.t_ns if t_ns is None else t_ns) / 1e9
-    parts = [f"t={t:7.1f}s"]
-    for m in result.metrics:
-        req = m.requirement
-        d = result.decision(req)
-        f = result.forecast(req)
-        band = (
-            f"[{float(f.quantiles[:, 0].min()):+5.1f},{f.tail_max:+5.1f}]"
-            if f is not None
-            else "[  -- ,  -- ]"
-        )
-        state = d.state.value.upper() if d is not None else "?"
-        y = f"{m.y:+5.1f}" if m.y == m.y else "  nan"
-        parts.append(f"{req.label:3s} y={y}{req.units:3s} fc{band} {state:8s}")
-    parts.append(f"health={result.health.state.value}")
-    for a in result.alerts:
-        parts.append(f"| {Severity(a.severity).name} {a.text!r}")
-    return " ".join(parts)
 
 
 def load_forecasters(
