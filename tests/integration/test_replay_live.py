@@ -1,11 +1,12 @@
 """Live emulator session -> recordings -> replay: the replay makes the live run's decisions.
 
 The emulator runs as a subprocess; the live monitor (``companion.app.LiveMonitor``, the code of
-``companion --conn``) runs in this process with its tlog and MCAP recorders on. Both recorders
-are stamped with the monitor's own driver clock, and that clock advances only when packets
-arrive (see ``_EventClock``): then every input of the live core, its time included, is in the
-log, which is what "the same inputs" has to mean for a bit-exact comparison. The live decision
-log (JSONL cycle log) must equal the replayed cycles, line for line.
+``companion --conn``) runs in this process with its tlog and MCAP recorders on. The recorders
+stamp each packet with the Unix time at start plus the driver time its samples got. Here the
+driver's wall clock advances only when packets arrive (see ``_EventClock``), so the live loop
+never polls the core at a time the log does not hold: then every input of the live core, its
+time included, is in the log. The live decision log (JSONL cycle log) must equal the replayed
+cycles line for line, every field, once the recorders' constant start offset is taken off.
 """
 
 from __future__ import annotations
@@ -25,7 +26,7 @@ from companion.decisions import Requirement
 from companion.testing_forecaster import trend_forecasters
 from replay.driver import replay_file
 
-pytestmark = pytest.mark.integration
+pytestmark = [pytest.mark.integration, pytest.mark.timeout(240)]
 
 SEED = 53  # the demo's scenario: the estimator locks on a wrong line, cte violation ~44 s
 SPEEDUP = 10
@@ -76,7 +77,6 @@ def _forecasters():
 @pytest.fixture(scope="module")
 def session(tmp_path_factory):
     import mavlink_io.connection as conn_mod
-    import mavlink_io.tlog as tlog_mod
     from companion.app import LiveMonitor, LiveOptions
 
     d = tmp_path_factory.mktemp("live")
@@ -99,12 +99,10 @@ def session(tmp_path_factory):
     )
     mon = LiveMonitor(_config(), _forecasters(), opts, log, on_event=on_event, wall_ns=clock)
     orig_recv = conn_mod.MavlinkLink.recv
-    orig_tlog = tlog_mod.TlogWriter
     idle = [0]
 
     def recv(self, timeout_s=0.0, max_packets=256):
-        # Stamp what this call receives (the recorders run inside recv) with the new time;
-        # keep the old one if nothing came.
+        # The live loop reads its clock after this returns: a new time only if packets came.
         before = clock.now
         clock.now = clock.advance()
         pkts = orig_recv(self, timeout_s, max_packets)
@@ -120,18 +118,12 @@ def session(tmp_path_factory):
                 mon.stop("test timeout")
         return pkts
 
-    class DriverClockTlog(orig_tlog):
-        def __init__(self, path, clock_us=None):
-            super().__init__(path, clock_us=lambda: mon.now_ns() // 1000)
-
     t_start = time.monotonic()
     conn_mod.MavlinkLink.recv = recv
-    tlog_mod.TlogWriter = DriverClockTlog
     try:
         summary = mon.run()
     finally:
         conn_mod.MavlinkLink.recv = orig_recv
-        tlog_mod.TlogWriter = orig_tlog
         for p in proc:
             try:
                 p.wait(timeout=20)
@@ -151,6 +143,29 @@ def _replayed(path):
     return run, [c.to_json_dict(include_timing=False) for c in run.cycles]
 
 
+def _shift(c: dict, dt: int) -> dict:
+    """A cycle dict with every absolute time moved by ``dt`` ns."""
+    c = json.loads(json.dumps(c))
+    c["t_ns"] -= dt
+    if c["estimator_t_ns"] is not None:
+        c["estimator_t_ns"] -= dt
+    for a in c["alerts"] + c["actions"]:
+        a["t_ns"] -= dt
+    if c["episode"]["start_t_ns"] is not None:
+        c["episode"]["start_t_ns"] -= dt
+    return c
+
+
+def _same_as_live(replayed: list[dict], live: list[dict], last_t_ns: int) -> None:
+    offset = replayed[0]["t_ns"] - live[0]["t_ns"]  # the recorders' Unix time at start
+    assert offset % 1000 == 0
+    # After the last packet the live loop may poll on (the link went quiet): not in the log.
+    live = [c for c in live if c["t_ns"] + offset <= last_t_ns]
+    assert len(replayed) == len(live)
+    for k, (a, b) in enumerate(zip(live, replayed, strict=True)):
+        assert a == _shift(b, offset), f"cycle {k} at t={a['t_ns']} differs"
+
+
 def test_live_session_warned_and_acted(session):
     _, summary, live = session
     assert summary.warnings >= 1, "the scenario should make the live monitor warn"
@@ -161,37 +176,19 @@ def test_tlog_replay_makes_the_live_decisions(session):
     d, _, live = session
     run, replayed = _replayed(d / "live.tlog")
     assert run.stats.bad_packets == 0
-    # After the last packet the live loop may poll on (the link went quiet): not in the log.
-    live = [c for c in live if c["t_ns"] <= run.last_t_ns]
-    assert len(replayed) == len(live)
-    for k, (a, b) in enumerate(zip(live, replayed, strict=True)):
-        assert a == b, f"cycle {k} at t={a['t_ns']} differs"
+    _same_as_live(replayed, live, run.last_t_ns)
 
 
-def test_mcap_of_the_session_makes_the_live_decisions(session, tmp_path):
-    from replay.mcap_out import tlog_packets, write_raw_mcap
-
+def test_mcap_replay_makes_the_live_decisions(session):
     d, _, live = session
-    mc = tmp_path / "session.mcap"
-    write_raw_mcap(mc, ((t, b) for t, b, _ in tlog_packets(d / "live.tlog")))
-    run, replayed = _replayed(mc)
+    run, replayed = _replayed(d / "live.mcap")
     assert run.stats.kind == "mcap" and run.stats.bad_packets == 0
-    live = [c for c in live if c["t_ns"] <= run.last_t_ns]
-    assert replayed == live
+    _same_as_live(replayed, live, run.last_t_ns)
 
 
-def test_live_mcap_recording_holds_the_packets_of_the_tlog(session):
+def test_live_mcap_and_tlog_hold_the_same_samples(session):
     from replay.sources import make_source
 
     d, _, _ = session
-
-    # The live MCAP recorder stamps Unix wall-clock time, the tlog (here) the driver clock:
-    # same packets, same order, other times.
-    def untimed(path):
-        src = make_source(path)
-        return [dataclasses.replace(s, t_ns=0) for s in src.samples()], src.stats()
-
-    a, sa = untimed(d / "live.tlog")
-    b, sb = untimed(d / "live.mcap")
-    assert sb.kind == "mcap" and sb.bad_packets == 0
-    assert a == b
+    a, b = (list(make_source(d / f"live.{x}").samples()) for x in ("tlog", "mcap"))
+    assert a and a == b
