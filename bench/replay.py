@@ -3,10 +3,11 @@
     python -m bench.replay --json
 
 Prints one JSON object: ``wall_s`` (replay of the file: parse + decode + core + forecasts,
-best of ``--repeat``), ``realtime_factor`` (log seconds per wall second), the log's size, how
+best of ``--repeat``), ``realtime_factor`` (log seconds per wall second), the same on CPU time
+(``cpu_s``, ``realtime_factor_cpu``) with the load average, the log's size, how
 many samples/cycles/forecasts ran, the split of the time (parse+decode alone), and which
-forecasters were used (``models``: the shipped TFT defaults when ``models.load`` can load them,
-else the test-only analytic trend forecaster, flagged by ``models_are_defaults``).
+forecasters were used per requirement (``model_sources``: the shipped TFT default when
+``models.load("default:<r>")`` loads, else the test-only analytic trend forecaster).
 """
 
 from __future__ import annotations
@@ -21,22 +22,23 @@ from pathlib import Path
 
 
 def _forecasters(model_args):
+    """(forecasters, {req: source}) where source says what each requirement runs."""
+    from companion.config import default_config
     from companion.decisions import Requirement
     from replay.run import load_forecasters, load_model
 
     if model_args:
-        from companion.config import default_config
-
-        return load_forecasters(default_config(), model_args), False, "--model given"
-    try:
-        fc = {Requirement.CTE: load_model("default:cte"), Requirement.HE: load_model("default:he")}
-        return fc, True, None
-    except Exception as exc:  # noqa: BLE001 - no shipped defaults yet: say so in the JSON
-        fc = {
-            Requirement.CTE: load_model("analytic:cte"),
-            Requirement.HE: load_model("analytic:he"),
-        }
-        return fc, False, f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
+        fc = load_forecasters(default_config(), model_args)
+        return fc, {r.value: "--model" for r in fc}
+    fc, src = {}, {}
+    for req in (Requirement.CTE, Requirement.HE):
+        try:
+            fc[req] = load_model(f"default:{req.value}")
+            src[req.value] = "shipped default"
+        except Exception as exc:  # noqa: BLE001 - no shipped default yet: say so in the JSON
+            fc[req] = load_model(f"analytic:{req.value}")
+            src[req.value] = f"analytic (no default: {type(exc).__name__})"
+    return fc, src
 
 
 def main(argv=None) -> int:
@@ -59,7 +61,7 @@ def main(argv=None) -> int:
     from replay.synth import VIOLATING, synth_packets, write_tlog
 
     cfg = default_config()
-    forecasters, defaults, why = _forecasters(args.model)
+    forecasters, sources = _forecasters(args.model)
     with tempfile.TemporaryDirectory() as d:
         log = Path(d) / "bench.tlog"
         scenario, seed, index = VIOLATING
@@ -77,9 +79,11 @@ def main(argv=None) -> int:
             src = make_source(log)
             n_samples = sum(1 for _ in src.samples())
             parse.append(time.perf_counter() - t0)
-        walls, run = [], None
+        walls, cpus, run = [], [], None
         for _ in range(args.repeat):
+            c0 = time.process_time()
             run = replay_file(log, cfg, forecasters)
+            cpus.append(time.process_time() - c0)
             walls.append(run.wall_s)
         size = log.stat().st_size
     wall = min(walls)
@@ -94,14 +98,19 @@ def main(argv=None) -> int:
         "forecasts": sum(len(c.forecasts) for c in run.cycles),
         "wall_s": wall,
         "realtime_factor": run.log_duration_s / wall,
+        # CPU time of this process: what the replay costs on an otherwise idle core (the
+        # shared machine's wall time includes waiting for other users' work).
+        "cpu_s": min(cpus),
+        "realtime_factor_cpu": run.log_duration_s / min(cpus),
+        "load_average_1m": os.getloadavg()[0],
         "goal_realtime_factor": 500.0,
         "parse_decode_s": min(parse),
         "core_and_forecast_s": max(0.0, wall - min(parse)),
         "batched_forecasts": False,
         "models": {r.value: f.spec.kind for r, f in forecasters.items()},
         "model_files": args.model,
-        "models_are_defaults": defaults,
-        "defaults_unavailable": why,
+        "model_sources": sources,
+        "models_are_defaults": all(v == "shipped default" for v in sources.values()),
         "repeat": args.repeat,
         "torch_threads": torch.get_num_threads(),
         "cpu": platform.processor() or platform.machine(),
