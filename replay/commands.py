@@ -25,11 +25,13 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     )
     p.add_argument(
         "--model",
-        action="append",
+        action="extend",
+        nargs="+",
         metavar="PATH",
         default=None,
         help="model artifact, default:cte / default:he, or analytic:cte / analytic:he "
-        "(test-only trend forecaster); repeat for both requirements; default: the config's",
+        "(test-only trend forecaster); one per requirement (--model A B or --model A --model B); "
+        "default: the config's",
     )
     p.add_argument("--quantile", type=float, help="decision quantile (default: the config's)")
     p.add_argument(

@@ -56,7 +56,8 @@ def test_replay_writes_the_report_of_one_file(tmp_path, logs):
 
 def test_several_files_give_one_aggregate_and_one_report_each(tmp_path, logs):
     out = tmp_path / "agg"
-    r = _companion("replay", *logs, *MODELS, "--report", out)
+    # `--model A B` (one option, two paths) is the same as `--model A --model B`.
+    r = _companion("replay", *logs, "--model", "analytic:cte", "analytic:he", "--report", out)
     assert r.returncode == 0, r.stderr
     agg = json.loads((out / "summary.json").read_text())
     assert agg["files"] == 2 and agg["source"] == [str(p) for p in logs]
