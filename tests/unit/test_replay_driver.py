@@ -129,3 +129,12 @@ def test_quantile_override_reaches_the_core(tmp_path, log, setup):
     assert qs == {0.5}
     s = summarize(run, low, fc)
     assert s["quantile"] == 0.5 and s["config"]["policy"]["quantile"] == 0.5
+
+
+def test_progress_bar_reports_bytes_read_on_request(log, setup, capsys):
+    cfg, fc = setup
+    replay_file(log, cfg, fc, progress=True)
+    err = capsys.readouterr().err
+    assert log.name in err and "B" in err
+    replay_file(log, cfg, fc, progress=False)
+    assert capsys.readouterr().err == ""
