@@ -110,8 +110,10 @@ class TrainConfig:
       shuffled pass (validation and early stopping then run at that cadence);
     - ``max_seconds``: wall-clock training budget; training stops at the first batch past it
       (validating once more) and keeps the best weights. Report it when used.
-    - ``y_noise_std``: std (target units) of Gaussian noise added to the past safety metric of
-      training windows, modelling the monitor's fused estimate instead of ground truth.
+    - ``y_noise_std``: largest std (target units) of i.i.d. Gaussian noise added to the past
+      safety metric of training windows; each window draws its std uniformly from
+      [0, y_noise_std]. Models the monitor's fused (GPS/heading) metric instead of the
+      simulator's ground truth, at unknown but small noise levels.
     - ``device``: "cpu", "cuda" or "auto" (CUDA when present).
     """
 

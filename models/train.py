@@ -153,8 +153,10 @@ def train(config: TrainConfig, dataset) -> TrainResult:
             idx = perm[pos : pos + config.batch_size].to(device)
             pos += config.batch_size
             batch = {key: v[idx] for key, v in train_t.items()}
-            if noise_std > 0:
-                batch["y_past"] = batch["y_past"] + noise_std * torch.randn_like(batch["y_past"])
+            if noise_std > 0:  # per-window noise level drawn from U(0, noise_std)
+                y = batch["y_past"]
+                level = noise_std * torch.rand(y.shape[0], 1, device=device)
+                batch["y_past"] = y + level * torch.randn_like(y)
             loss = module.training_loss(batch, batch["y_future"])
             opt.zero_grad(set_to_none=True)
             loss.backward()

@@ -1,0 +1,41 @@
+"""The shipped default forecasters load through every documented entry point and forecast."""
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import models
+from models.api import QUANTILES, FeatureSchema, Window
+from models.artifact import DEFAULTS_DIR
+
+torch.set_num_threads(1)
+
+
+@pytest.mark.parametrize("target", ["cte", "he"])
+def test_default_model_loads_and_forecasts_noncrossing_quantiles(target):
+    fc = models.load_default(target, schema=FeatureSchema.for_target(target))
+    same = models.load(f"default:{target}")
+    spec = fc.spec
+    assert (spec.kind, spec.target, spec.horizon, spec.context_multiplier) == ("tft", target, 3, 3)
+    assert spec.quantiles == QUANTILES and same.spec == spec
+    k = spec.context_length
+    window = Window(
+        np.linspace(-3.0, -1.0, k, dtype=np.float32),
+        np.zeros((k, 2), np.float32),
+        np.array([0, 1]),
+        np.array([1.0, -2.0], np.float32),
+    )
+    out = fc.predict(window)
+    assert out.shape == (3, len(QUANTILES)) and np.all(np.isfinite(out))
+    assert np.all(np.diff(out, axis=-1) >= 0)
+
+
+@pytest.mark.parametrize("target", ["cte", "he"])
+def test_default_model_ships_its_evaluation_on_an_unseen_seed(target):
+    report = json.loads((DEFAULTS_DIR / f"tft_{target}.eval.json").read_text())
+    meta = torch.load(DEFAULTS_DIR / f"tft_{target}.pt", weights_only=True)["meta"]
+    assert report["data"]["seed"] != meta["data_seed"]  # held-out seed, never trained on
+    assert set(report["violation"]) == {"0.5", "0.95", "0.975", "0.995"}
+    assert (DEFAULTS_DIR / f"tft_{target}.pt").stat().st_size < 8 * 2**20
