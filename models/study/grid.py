@@ -218,7 +218,9 @@ def parse_config(raw: Any, source: str = "<config>") -> StudyConfig:
     targets = _choice_list(_need(raw, "targets", source), "targets", TARGETS)
     horizons = _int_list(_need(raw, "horizons", source), "horizons")
     cms = _int_list(_need(raw, "context_multipliers", source), "context_multipliers")
-    ref = raw.get("reference", {"h": horizons[0], "cm": cms[min(1, len(cms) - 1)]})
+    # Default: the paper's practical window (h=3, cm=3) when it is in the grid.
+    default_ref = {"h": 3 if 3 in horizons else horizons[0], "cm": 3 if 3 in cms else cms[0]}
+    ref = raw.get("reference", default_ref)
     if not isinstance(ref, dict) or set(ref) != {"h", "cm"}:
         raise StudyConfigError(f"reference: expected {{h: H, cm: CM}}, found {ref!r}")
     reference = (ref["h"], ref["cm"])

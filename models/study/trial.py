@@ -49,6 +49,11 @@ __all__ = [
 
 # Study hyper-parameter names that are TrainConfig fields; the others are ModelParams fields.
 TRAIN_FIELDS = ("lr", "grad_clip", "batch_size")
+# TrainConfig fields the study sets itself from the trial (not from the config's training:).
+RESERVED_FIELDS = {
+    "kind", "target", "horizon", "context_multiplier", "seed", "device", "progress",
+    "num_threads", "params", "extra",
+}  # fmt: skip
 
 
 @dataclass(frozen=True)
@@ -138,6 +143,15 @@ def build_train_config(trial: Trial, device: str):
         raise StudyConfigError(
             f"hpsearch.space.{trial.model}: unknown hyper-parameter(s) {sorted(unknown)}; expected "
             f"{sorted({*TRAIN_FIELDS, *param_names})}"
+        )
+    settable = {f.name for f in fields(TrainConfig)} - RESERVED_FIELDS
+    bad = set(cfg_over) - settable
+    if bad:
+        from models.study.errors import StudyConfigError
+
+        raise StudyConfigError(
+            f"training: unknown or reserved key(s) {sorted(bad)}; expected some of "
+            f"{sorted(settable | param_names)}"
         )
     if "cell" in params_over:
         params_over["cell"] = str(params_over["cell"]).lower()
@@ -301,7 +315,8 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
     k, h = spec.context_length, spec.horizon
     if final:
         _reseed(forecaster)
-        report = evaluate(forecaster, dataset, seed=trial.seed).to_dict()
+        recorder = _Recording(forecaster)
+        report = evaluate(recorder, dataset, seed=trial.seed).to_dict()
         for q in options.quantiles:
             row[f"qrisk_{qkey(q)}"] = _finite(report["q_risk"].get(qkey(q)))
         for q in violation_quantiles(options.quantiles):
@@ -311,10 +326,10 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
         row["lead_time_s"] = _finite(report.get("lead_time_s"))
         windows = make_windows(dataset, spec.schema, k, h, Part.TEST)
         row["n_windows"] = len(windows)
-        # Same windows, same order, same noise stream as evaluate: the per-scenario counts sum
-        # to the report's totals (DeepAR included).
-        _reseed(forecaster)
-        pred, row["peak_inference_mb"] = _predict_measured(forecaster, windows)
+        # The very predictions evaluate scored (recorded, not recomputed: DeepAR's sampling is
+        # the costly part), so per-scenario counts sum to the report's totals.
+        pred = recorder.predictions_for(windows)
+        row["peak_inference_mb"] = recorder.peak_mb
         scenarios = per_scenario_counts(windows, pred, dataset, spec.quantiles)
         row["latency_ms_mean"], row["latency_ms_p99"] = _latency_ms(
             forecaster, windows, options.latency_windows
@@ -330,6 +345,35 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
                 row[f"qrisk_{qkey(q)}"] = _finite(q_risk(windows.y_future, pred[:, :, i], q))
         row["peak_inference_mb"] = row["latency_ms_mean"] = row["latency_ms_p99"] = math.nan
     return TrialResult(trial.trial_id, trial.fingerprint(), row, tuple(scenarios))
+
+
+class _Recording:
+    """A Forecaster that forwards to ``inner`` and keeps the last batch it forecast, with the
+    peak memory growth of that call (see ``_measured``)."""
+
+    def __init__(self, inner) -> None:
+        self.inner = inner
+        self.spec = inner.spec
+        self.module = inner.module
+        self.peak_mb = math.nan
+        self._last: tuple[np.ndarray, np.ndarray] | None = None
+
+    def predict(self, window):
+        return self.inner.predict(window)
+
+    def predict_batch(self, batch):
+        pred, self.peak_mb = _measured(self.inner, lambda: self.inner.predict_batch(batch))
+        self._last = (np.asarray(batch.y_past), pred)
+        return pred
+
+    def predictions_for(self, windows) -> np.ndarray:
+        """The recorded (N, h, Q) forecast of ``windows``; StudyError if evaluate forecast
+        something else (the contract this relies on changed)."""
+        from models.study.errors import StudyError
+
+        if self._last is None or not np.array_equal(self._last[0], windows.y_past):
+            raise StudyError("evaluate did not forecast the test windows in windowing order")
+        return self._last[1]
 
 
 def _reseed(forecaster) -> None:
@@ -348,9 +392,9 @@ def _device_of(forecaster) -> str:
     return f"cpu:{platform.processor() or platform.machine()}:1-thread"
 
 
-def _predict_measured(forecaster, windows) -> tuple[np.ndarray, float]:
-    """Forecast the whole part; peak memory growth during it, MB (CUDA: max allocated over
-    the value before; CPU: sampled RSS growth, approximate)."""
+def _measured(forecaster, call) -> tuple[np.ndarray, float]:
+    """Run ``call()`` (a whole-part forecast); also return its peak memory growth, MB (CUDA:
+    max allocated over the value before; CPU: sampled RSS growth, approximate)."""
     import torch
 
     p = next(forecaster.module.parameters(), None)
@@ -358,11 +402,11 @@ def _predict_measured(forecaster, windows) -> tuple[np.ndarray, float]:
         torch.cuda.synchronize(p.device)
         base = torch.cuda.memory_allocated(p.device)
         torch.cuda.reset_peak_memory_stats(p.device)
-        pred = _predict_all(forecaster, windows)
+        pred = call()
         torch.cuda.synchronize(p.device)
         return pred, (torch.cuda.max_memory_allocated(p.device) - base) / 2**20
     with _PeakRSS() as peak:
-        pred = _predict_all(forecaster, windows)
+        pred = call()
     return pred, peak.peak_mb
 
 

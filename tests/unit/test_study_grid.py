@@ -150,3 +150,11 @@ def test_hyper_parameters_reach_the_train_config():
     cfg = build_train_config(t, "cpu")
     assert (cfg.lr, cfg.batch_size, cfg.epochs, cfg.preset) == (1e-2, 64, 2, "tiny")
     assert (cfg.model_params.cell, cfg.model_params.hidden_size) == ("lstm", 40)
+
+
+@pytest.mark.parametrize("key", ["epochz", "seed"])
+def test_unknown_or_reserved_training_key_is_a_config_error(key):
+    c = parse_config(_raw(training={key: 1}))
+    t = hp_trials(c, candidates_for(c))[0]
+    with pytest.raises(StudyConfigError, match=f"training: unknown or reserved key.*{key}"):
+        build_train_config(t, "cpu")
