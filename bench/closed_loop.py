@@ -30,6 +30,7 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
+import math
 import statistics
 import sys
 import time
@@ -129,7 +130,27 @@ def evaluate(
         "false_interventions_per_hour": round(false_int / hours, 2) if hours else None,
         "false_warnings_per_hour": round(false_warn / hours, 2) if hours else None,
     }
+    by_req: dict[str, int] = {}
+    for r in nominal:
+        for o in r.outcomes:
+            by_req[o.requirement.value] = by_req.get(o.requirement.value, 0) + 1
+    out["nominal"]["false_interventions_by_requirement"] = by_req
     out["interventions_total"] = all_int
+    out["per_scenario"] = [
+        {
+            "seed": seed,
+            "start_cte_m": round(off.scenario.start_cte_m, 2),
+            "start_he_deg": round(math.degrees(off.scenario.start_he_rad), 2),
+            "off_cte_violation_s": off.first_cte_violation_s,
+            "off_he_violation_s": off.first_he_violation_s,
+            "first_request": None
+            if not off.outcomes
+            else [round(off.outcomes[0].t_ns / 1e9, 2), off.outcomes[0].requirement.value],
+            "on_cte_violation_s": None if on is None else on.first_cte_violation_s,
+            "on_he_violation_s": None if on is None else on.first_he_violation_s,
+        }
+        for seed, off, on in rows
+    ]
     out["enabled_arm_simulated"] = sum(1 for r in rows if r[2] is not None)
     lat = sorted(x for _s, off, _on in rows for x in off.forecast_latency_ms)
     if lat:
@@ -163,6 +184,7 @@ def main(argv=None) -> int:
     )
     p.add_argument("--test-forecaster", action="store_true", help="analytic test model")
     p.add_argument("--quiet", action="store_true")
+    p.add_argument("--details", action="store_true", help="include one row per scenario")
     args = p.parse_args(argv)
 
     import torch
@@ -182,6 +204,8 @@ def main(argv=None) -> int:
     res = evaluate(
         args.scenarios, args.seed0, cfg, fc, args.min_forecastable, not args.quiet, limit
     )
+    if not args.details:
+        res.pop("per_scenario")
     goal_cte = res["cte"]["share_prevented"]
     fph = res["nominal"]["false_interventions_per_hour"]
     result = {

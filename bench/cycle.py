@@ -12,7 +12,9 @@ over the cycles that ran both forecasts. Telemetry samples are fused as they arr
 cycles; their per-sample cost is reported apart (``telemetry_sample_us_*``) and is inside
 ``cpu_share_10hz``.
 
-- ``p50_ms``, ``p99_ms``, ``max_ms``: per control cycle (samples in -> decision out).
+- ``p50_ms``, ``p99_ms``, ``max_ms``: per control cycle (samples in -> decision out), wall
+  time; ``cpu_p50_ms``/``cpu_p99_ms`` the same cycles' thread CPU time (robust to other
+  processes preempting this one on a shared machine).
 - ``rss_mb``: resident memory of this process after the models are loaded and the run is done
   (``uss_mb``: the part unique to it, without shared library pages).
 - ``cpu_share_10hz``: process CPU seconds per simulated second of telemetry for the whole
@@ -68,7 +70,7 @@ def _episode_bytes(seed: int, cfg):
     return steps, w.t_s
 
 
-def _live_cpu_share(seconds: float, test_forecaster: bool):
+def _live_cpu_share(seconds: float, test_forecaster: bool, config: str | None):
     """(CPU share, (RSS MB, USS MB)) of a real `companion --conn` process beside a real-time
     emulator, measured over ``seconds`` after a start-up pause."""
     import psutil
@@ -77,17 +79,31 @@ def _live_cpu_share(seconds: float, test_forecaster: bool):
 
     port = free_udp_port()
     mon_cmd = [sys.executable, "-m", "companion.cli", "--conn", f"udpin:127.0.0.1:{port}"]
-    mon_cmd += ["--quiet", "--max-seconds", str(seconds + 3)]
+    mon_cmd += ["--quiet", "--max-seconds", str(seconds + 60)]
+    if config:
+        mon_cmd += ["--config", config]
     if test_forecaster:
         mon_cmd.append("--test-forecaster")
     emu_cmd = [sys.executable, "-m", "sim.emulator", "--conn", f"udpout:127.0.0.1:{port}"]
-    emu_cmd += ["--seed", "5", "--duration", str(seconds + 6), "--profile", "ardupilot-rover"]
+    emu_cmd += ["--seed", "5", "--duration", str(seconds + 60), "--profile", "ardupilot-rover"]
     env = {**os.environ, "MAVLINK20": "1", "OMP_NUM_THREADS": "1"}
-    mon = subprocess.Popen(mon_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
-    emu = subprocess.Popen(emu_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env)
+    mon = subprocess.Popen(
+        mon_cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env
+    )
+    emu = None
     try:
+        # Start measuring once the monitor is up and has forecast (imports and model loading,
+        # TorchScript tracing included, are start-up, not the 10 Hz steady state).
+        end = time.monotonic() + 60
+        while time.monotonic() < end and "START: listening" not in mon.stdout.readline():
+            pass
+        emu = subprocess.Popen(
+            emu_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env
+        )
+        while time.monotonic() < end and "Taxi run 0 started" not in mon.stdout.readline():
+            pass
+        time.sleep(12.0)  # past the forecasters' first windows (k = 9 s)
         proc = psutil.Process(mon.pid)
-        time.sleep(3.0)  # imports, model load, first heartbeat
         c0 = sum(proc.cpu_times()[:2])
         t0 = time.monotonic()
         time.sleep(seconds)
@@ -96,6 +112,8 @@ def _live_cpu_share(seconds: float, test_forecaster: bool):
         rss = proc.memory_info().rss / 2**20, proc.memory_full_info().uss / 2**20
     finally:
         for p in (mon, emu):
+            if p is None:
+                continue
             p.terminate()
             try:
                 p.wait(timeout=10)
@@ -111,6 +129,7 @@ def main(argv=None) -> int:
     p.add_argument("--episodes", type=int, default=3, help="simulated taxi runs (~200 s each)")
     p.add_argument("--live-seconds", type=float, default=0.0, help="also measure a live process")
     p.add_argument("--test-forecaster", action="store_true", help="analytic test model")
+    p.add_argument("--config", default=None, help="monitor.yaml (default: built-in defaults)")
     args = p.parse_args(argv)
     os.environ.setdefault("MAVLINK20", "1")
 
@@ -119,11 +138,11 @@ def main(argv=None) -> int:
 
     torch.set_num_threads(1)
     from companion.app import load_forecasters
-    from companion.config import default_config
+    from companion.config import default_config, load_config
     from companion.core import MonitorCore
     from mavlink_io.decode import Decoder
 
-    cfg = default_config()
+    cfg = load_config(args.config) if args.config else default_config()
     fc, names = load_forecasters(cfg, args.test_forecaster)
     episodes = [_episode_bytes(1000 + i, cfg) for i in range(args.episodes)]
     # Typed samples in, decision out: each sample's feed() timed on its own. The control cycle
@@ -131,17 +150,21 @@ def main(argv=None) -> int:
     # its time, tracker, windows, both forecasts, policy, health); telemetry samples are fused
     # as they arrive, between cycles, and are reported apart.
     cycle_ms: list[float] = []
+    cycle_cpu_ms: list[float] = []
     other_us: list[float] = []
     for steps, _dur in episodes:
         core = MonitorCore(cfg, fc)
         dec = Decoder(cfg.mavlink.estimator)
         for t_ns, raw in steps:
             for s in dec.decode_bytes(raw, t_ns):
+                c0 = time.thread_time_ns()
                 t0 = time.perf_counter_ns()
                 r = core.feed(s)
                 dt = time.perf_counter_ns() - t0
+                dc = time.thread_time_ns() - c0
                 if r is not None and len(r.forecasts) == 2:
                     cycle_ms.append(dt / 1e6)
+                    cycle_cpu_ms.append(dc / 1e6)
                 elif r is None:
                     other_us.append(dt / 1e3)
             core.poll(t_ns)
@@ -171,6 +194,10 @@ def main(argv=None) -> int:
         "telemetry_sample_us_p50": round(sorted(other_us)[len(other_us) // 2], 1),
         "telemetry_sample_us_p99": round(sorted(other_us)[int(0.99 * len(other_us))], 1),
         "slowest_ms": [round(x, 3) for x in cycle_ms[-3:]],
+        # CPU time of the cycle on this thread: the same work without the other processes'
+        # preemption of this shared machine inflating it.
+        "cpu_p50_ms": round(sorted(cycle_cpu_ms)[n // 2], 3) if n else None,
+        "cpu_p99_ms": round(sorted(cycle_cpu_ms)[min(n - 1, int(0.99 * n))], 3) if n else None,
         "rss_mb": round(psutil.Process().memory_info().rss / 2**20, 1),
         "uss_mb": round(psutil.Process().memory_full_info().uss / 2**20, 1),
         "cpu_share_10hz": round(cpu / sim_s, 4),
@@ -178,7 +205,7 @@ def main(argv=None) -> int:
         "goals": {},
     }
     if args.live_seconds > 0:
-        share, rss = _live_cpu_share(args.live_seconds, args.test_forecaster)
+        share, rss = _live_cpu_share(args.live_seconds, args.test_forecaster, args.config)
         out["cpu_share_live"] = round(share, 4)
         out["rss_mb_live_process"] = round(rss[0], 1)
         out["uss_mb_live_process"] = round(rss[1], 1)

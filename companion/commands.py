@@ -61,6 +61,14 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     live.add_argument(
         "--summary-json", dest="live_summary", metavar="OUT.json", help="write the run summary"
     )
+    live.add_argument(
+        "--threads",
+        dest="live_threads",
+        type=int,
+        default=1,
+        metavar="N",
+        help="torch threads for the forecasters (default 1: predictable latency, one core)",
+    )
     parser.set_defaults(func=lambda a: _live(a, parser))
 
     d = sub.add_parser("demo", help="emulator + monitor on loopback, on a scenario that goes wrong")
@@ -152,6 +160,10 @@ def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
     from companion.config import to_yaml
 
     cfg = _load_config(args.live_config)
+    if not args.live_test_forecaster:
+        import torch
+
+        torch.set_num_threads(max(1, args.live_threads))
     forecasters, names = load_forecasters(cfg, args.live_test_forecaster)
     opts = LiveOptions(
         conn=args.live_conn,
