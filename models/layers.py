@@ -111,17 +111,22 @@ class NonCrossingQuantiles(nn.Module):
 
     The median is free; levels above it add cumulative softplus increments, levels below it
     subtract them, so q_i <= q_{i+1} holds by construction (no sort, no crossing penalty).
+    The cumulative sums are one matmul with a fixed signed triangular matrix ``M`` (Q, Q):
+    q = raw_m + softplus(raw) @ M, where row m of M is zero.
     """
 
     def __init__(self, n_quantiles: int, median_index: int) -> None:
         super().__init__()
-        self.m = median_index
-        self.n = n_quantiles
+        m = median_index
+        cum = torch.zeros(n_quantiles, n_quantiles)
+        for j in range(n_quantiles):
+            for i in range(n_quantiles):
+                if m < i <= j:
+                    cum[i, j] = 1.0
+                elif j <= i < m:
+                    cum[i, j] = -1.0
+        self.register_buffer("cum", cum, persistent=False)
+        self.m = m
 
     def forward(self, raw: torch.Tensor) -> torch.Tensor:
-        m = self.m
-        med = raw[..., m : m + 1]
-        up = med + torch.cumsum(nn.functional.softplus(raw[..., m + 1 :]), dim=-1)
-        down_inc = torch.cumsum(nn.functional.softplus(raw[..., :m].flip(-1)), dim=-1)
-        down = (med - down_inc).flip(-1)
-        return torch.cat([down, med, up], dim=-1)
+        return raw[..., self.m : self.m + 1] + nn.functional.softplus(raw) @ self.cum
