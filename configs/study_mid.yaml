@@ -1,7 +1,10 @@
 # Mid-size study for docs/RESULTS.md: all 4 models, h=3, cm {1, 3, 9}, both requirements,
 # 5 repetitions. Hyper-parameters: 4 candidates per model sampled (seeded) from the paper's
 # ranges, 5 runs each on validation at h=3, cm=3. 160 hp trials + 120 final trials; training
-# subsampled (max_train_windows) so it fits a few CPU-hours on 2 cores, or far less on a GPU.
+# subsampled (max_train_windows) to fit this 2-core machine.
+# Cost measured here (one thread per trial, shared machine, 400 scenarios): one epoch of
+# Seq2Seq/MQ-CNN ~2 s, TFT ~11 s, DeepAR ~9 s; DeepAR's sampled forecast of the test part
+# (~15k windows, 1000 paths) ~80 s per final trial. Expect ~4 CPU-hours, ~2 h with --workers 2.
 #   companion study --config configs/study_mid.yaml --out runs/mid --workers 2
 name: mid
 dataset:

@@ -4,6 +4,9 @@
 # "assessed the tuned models with different ... horizons"); the best retrained on train+val and
 # scored on test, 30 repetitions. Cluster scale: 12,960 hp trials + 1,440 final trials.
 #   companion study --config configs/study_paper.yaml --out runs/paper --backend ray --address auto
+# Every Ray node needs this package installed (pip install '.[cluster]'); the dataset travels
+# through Ray's object store and results come back to the driver, so no shared file system.
+# Do not set training.max_seconds here: a wall-clock budget makes results machine-dependent.
 name: paper
 dataset:
   generate: {scenarios: 1996, seed: 0}

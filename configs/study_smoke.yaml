@@ -1,11 +1,11 @@
 # Smoke study: the same code path as study_paper.yaml at toy scale (well under 2 minutes on
-# this 2-core machine): 20 generated scenarios, 2 models, 4 windows, 2 candidates x 1 run of hp
-# search, 2 repetitions, 1 epoch of tiny models on a subsample of the training windows.
+# this 2-core machine): 40 generated scenarios, 2 models, 4 windows, 2 candidates x 1 run of hp
+# search, 2 repetitions, up to 3 epochs of tiny models on a subsample of the training windows.
 # 8 hp trials + 32 final trials. The numbers it produces test the plumbing, not the models.
 #   companion study --config configs/study_smoke.yaml --out /tmp/smoke
 name: smoke
 dataset:
-  generate: {scenarios: 20, seed: 3}
+  generate: {scenarios: 40, seed: 3}
 models: [seq2seq, mqcnn]
 targets: [cte, he]
 horizons: [3, 6]
@@ -16,9 +16,9 @@ seed: 1
 device: cpu
 training:
   preset: tiny
-  epochs: 1
-  patience: 1
-  max_train_windows: 2000
+  epochs: 3
+  patience: 2
+  max_train_windows: 4000
   max_val_windows: 500
 hpsearch:
   strategy: random

@@ -6,6 +6,7 @@ Heavy imports (torch, ray, scikit-learn) happen inside the handlers.
 from __future__ import annotations
 
 import argparse
+import json
 import sys
 from pathlib import Path
 
@@ -50,6 +51,8 @@ def add_study_commands(parser: argparse.ArgumentParser, sub: argparse._SubParser
     p.add_argument("--workers", type=_positive, default=None,
                    help="parallel trials (local: processes, default 1 = in this process; ray: CPUs)")  # fmt: skip
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.add_argument("--dry-run", action="store_true",
+                   help="print the number of trials per stage and model as JSON; run nothing")  # fmt: skip
     p.set_defaults(func=_study)
 
     e = sub.add_parser(
@@ -75,6 +78,9 @@ def _study(args: argparse.Namespace) -> int:
     from models.study.runner import run_study
 
     config = load_config(args.config)
+    if args.dry_run:
+        sys.stdout.write(json.dumps(plan(config)) + "\n")
+        return 0
     outcome = run_study(
         config,
         args.out,
@@ -90,6 +96,26 @@ def _study(args: argparse.Namespace) -> int:
         f"tables: {outcome.tables_path}\n"
     )
     return 0
+
+
+def plan(config) -> dict:
+    """Trial counts of a study (the final stage's count does not depend on the hp results)."""
+    from collections import Counter
+
+    from models.study.grid import final_trials, hp_trials
+    from models.study.hpsearch import candidates_for, select_best
+
+    cands = candidates_for(config)
+    hp = hp_trials(config, cands)
+    final = final_trials(config, select_best(config, cands, []))
+    return {
+        "study": config.name,
+        "hp_trials": len(hp),
+        "final_trials": len(final),
+        "candidates": {m: len(v) for m, v in cands.items()},
+        "hp_trials_per_model": dict(Counter(t.model for t in hp)),
+        "final_trials_per_model": dict(Counter(t.model for t in final)),
+    }
 
 
 def _explain(args: argparse.Namespace) -> int:

@@ -206,3 +206,11 @@ def test_published_tables_match_the_papers_headline_numbers():
     assert PUBLISHED[("f3", "he", "tft")]["0.975"] == (0.785, 0.0064)
     assert PUBLISHED[("qrisk", "he", "deepar")]["0.005"] == (0.041, 0.0022)
     assert len(PUBLISHED) == 2 * 4 * 6
+
+
+def test_cli_dry_run_counts_the_paper_protocol_without_running_it(tmp_path, capsys):
+    cfg = str(REPO / "configs" / "study_paper.yaml")
+    assert main(["study", "--config", cfg, "--out", str(tmp_path / "p"), "--dry-run"]) == 0
+    plan = json.loads(capsys.readouterr().out)
+    assert (plan["hp_trials"], plan["final_trials"]) == (12960, 1440)
+    assert not (tmp_path / "p").exists()
