@@ -121,7 +121,11 @@ def evaluate(
     ]
     hours = sum(r.duration_s for r in nominal) / 3600.0
     false_int = sum(len(r.outcomes) for r in nominal)
-    false_warn = sum(1 for r in nominal for a in r.warnings() if a.kind == "predicted_violation")
+    from bench.policy_sweep import warning_onsets
+
+    false_warn = sum(
+        warning_onsets([(a.t_s, a.kind, a.requirement) for a in r.alerts]) for r in nominal
+    )
     all_int = sum(len(off.outcomes) for _s, off, _on in rows)
     out["nominal"] = {
         "scenarios": len(nominal),

@@ -122,8 +122,11 @@ def run_closed_loop(
     pilot_reaction_s: float = 1.0,
     linger_s: float = 3.0,
     max_s: float = 400.0,
+    on_cycle=None,
 ) -> ClosedLoopRun:
-    """Simulate one taxi run of ``seed`` with the monitor and ``config.action`` in the loop."""
+    """Simulate one taxi run of ``seed`` with the monitor and ``config.action`` in the loop.
+
+    ``on_cycle(result)`` sees every CycleResult (e.g. to record forecasts)."""
     from companion.core import MonitorCore
     from mavlink_io import messages as m
     from mavlink_io.decode import Decoder
@@ -175,6 +178,8 @@ def run_closed_loop(
             )
         for f in r.forecasts:
             latencies.append(f.latency_ns / 1e6)
+        if on_cycle is not None:
+            on_cycle(r)
         disp.handle(r, t_ns)
 
     while True:
@@ -243,3 +248,52 @@ def run_closed_loop(
         cycles=n_cycles,
         forecast_latency_ms=tuple(latencies),
     )
+
+
+def world_outcome(
+    seed: int,
+    scenario: Scenario,
+    action: str | None,
+    action_t_s: float | None,
+    pilot_reaction_s: float = 1.0,
+    linger_s: float = 3.0,
+    max_s: float = 400.0,
+) -> tuple[float | None, float | None, float, float]:
+    """The world alone with the autopilot's reaction to one accepted command at ``action_t_s``
+    (simulated s, a control-cycle time), stepped exactly as :func:`run_closed_loop` steps it:
+    ``action`` "hold"/"disarm" brakes from the next step, "manual" hands over to the pilot
+    ``pilot_reaction_s`` later; None: no action. Returns (first cte violation s, first he
+    violation s, max |cte| m, duration s). Lets a policy sweep evaluate many alarm timings
+    without re-running the monitor."""
+    from sim.world import TaxiWorld
+
+    world = TaxiWorld([scenario], seed=seed, indices=[0])
+    fc_v = fh_v = stopped_s = ended_s = pilot_at = None
+    max_c = abs(float(world.cte_m[0]))
+    acted = action is None or action_t_s is None
+    while True:
+        t = world.t_s
+        if (ended_s is not None and t >= ended_s + linger_s) or t >= max_s:
+            break
+        if pilot_at is not None and t >= pilot_at:
+            world.pilot[0] = True
+            pilot_at = None
+        world.step()
+        t = world.t_s
+        c, h = abs(float(world.cte_m[0])), abs(float(world.he_rad[0]))
+        max_c = max(max_c, c)
+        if fc_v is None and c >= 5.0:
+            fc_v = t
+        if fh_v is None and h >= _HE_THR_RAD:
+            fh_v = t
+        if stopped_s is None and bool(world.stopped[0]) and bool(world.brake[0]):
+            stopped_s = t
+        if ended_s is None and (bool(world.done[0]) or stopped_s is not None):
+            ended_s = t
+        if not acted and int(round(t * 1e9)) >= int(round(action_t_s * 1e9)):
+            acted = True
+            if action in ("hold", "disarm"):
+                world.brake[0] = True
+            elif action == "manual":
+                pilot_at = t + pilot_reaction_s
+    return fc_v, fh_v, max_c, world.t_s

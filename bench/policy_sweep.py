@@ -1,0 +1,238 @@
+"""Which alert-policy settings meet the closed-loop goals with a given pair of forecasters?
+
+    python -m bench.policy_sweep --json [--scenarios 60] [--profile ardupilot-rover]
+
+1. Records every control cycle's forecasts and metrics of the warnings-only closed loop
+   (companion/sim_driver.py: the same world, decoder and MonitorCore as the live loop) once
+   per scenario: with no action the world never feels the monitor, so these inputs do not
+   depend on the policy.
+2. For each policy in the grid, replays ``companion.policy.RequirementPolicy`` over those
+   inputs (the decision quantile re-read from the recorded quantile arrays), takes the first
+   action request, and re-simulates the world alone with the autopilot's reaction to it
+   (``sim_driver.world_outcome``, exactly the closed loop's stepping).
+3. Reports, per policy, the same numbers as bench/closed_loop.py, ranked: goals met first
+   (<= 1 false intervention per nominal hour), then the share of cte violations prevented.
+
+Confirm a chosen policy with bench/closed_loop.py (``--config`` with that policy).
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import itertools
+import json
+import statistics
+import sys
+import time
+
+import numpy as np
+
+GRID = {
+    "quantile": (0.95, 0.975, 0.995),
+    "debounce_cycles": (1, 2, 3),
+    "escalate_after_s": (0.0, 1.0, 2.0, 4.0),
+    "escalate_within_s": (1.0, 2.0, 3.0),
+}
+
+
+def record(seed, scenario, cfg, forecasters):
+    """The warnings-only run and its per-cycle policy inputs {req: [(t, Forecast|None, Metric,
+    reason)]} plus episode ends."""
+    from companion.sim_driver import run_closed_loop
+
+    rows: list = []
+
+    def on_cycle(r):
+        if r.decisions:
+            per = {}
+            for d in r.decisions:
+                per[d.requirement] = (
+                    r.forecast(d.requirement),
+                    r.metric(d.requirement),
+                    d.no_forecast,
+                )
+            rows.append((r.t_ns, r.episode.active, per))
+
+    run = run_closed_loop(seed, cfg, forecasters, False, scenario=scenario, on_cycle=on_cycle)
+    return run, rows
+
+
+def _requantile(f, q: float):
+    from companion.decisions import Forecast
+
+    if f is None or abs(f.q - q) < 1e-12:
+        return f
+    qi = next(i for i, lv in enumerate(f.levels) if abs(lv - q) < 1e-9)
+    tail = f.quantiles[:, qi]
+    tail_max = float(tail.max())
+    hit = np.flatnonzero(tail >= 0.0)
+    ttb = float((hit[0] + 1) * f.dt_s) if hit.size else None
+    return Forecast(
+        f.requirement, f.t_ns, f.dt_s, f.levels, f.quantiles, q, tail, tail_max,
+        tail_max >= 0.0, ttb, f.latency_ns,
+    )  # fmt: skip
+
+
+def replay_policy(rows, pcfg):
+    """(alerts [(t_s, kind, req)], first action (t_s, req) or None) under policy ``pcfg``."""
+    from companion.policy import RequirementPolicy
+
+    pols = {}
+    alerts, first = [], None
+    was_active = False
+    for t_ns, active, per in rows:
+        if was_active and not active:
+            for req, pol in pols.items():
+                for a in pol.end_episode(t_ns):
+                    alerts.append((t_ns / 1e9, a.kind.value, req.value))
+        was_active = active
+        for req, (f, m, reason) in per.items():
+            pol = pols.get(req)
+            if pol is None:
+                pol = pols[req] = RequirementPolicy(req, pcfg, True)
+            _d, al, acts = pol.step(t_ns, _requantile(f, pcfg.quantile), m, reason)
+            alerts.extend((a.t_ns / 1e9, a.kind.value, req.value) for a in al)
+            if acts and first is None:
+                first = (acts[0].t_ns / 1e9, req.value)
+    return alerts, first
+
+
+def warning_onsets(alerts) -> int:
+    """Warning episodes: a WARNING or CRITICAL of a requirement not already warned (an
+    escalation of an active warning is the same episode; a "clear" ends it)."""
+    warned: set[str] = set()
+    n = 0
+    for _t, kind, r in alerts:
+        if kind in ("predicted_violation", "escalation"):
+            n += r not in warned
+            warned.add(r)
+        elif kind == "clear":
+            warned.discard(r)
+    return n
+
+
+def _onset(alerts, req: str, t_v: float):
+    onset = None
+    for t, kind, r in alerts:
+        if t > t_v + 1e-9 or r != req:
+            continue
+        if kind in ("predicted_violation", "escalation"):
+            onset = t if onset is None else onset
+        elif kind == "clear":
+            onset = None
+    return onset
+
+
+def score(recs, pcfg, action: str, min_forecastable_s: float, cache: dict) -> dict:
+    from companion.sim_driver import world_outcome
+
+    res = {"cte": [0, 0, []], "he": [0, 0, []]}  # preventable, prevented, leads
+    nominal_h = 0.0
+    false_int = false_warn = 0
+    for seed, sc, run, rows in recs:
+        alerts, first = replay_policy(rows, pcfg)
+        off = {"cte": run.first_cte_violation_s, "he": run.first_he_violation_s}
+        if off["cte"] is None and off["he"] is None:
+            nominal_h += run.duration_s / 3600
+            false_int += first is not None
+            false_warn += warning_onsets(alerts)
+            continue
+        if first is None:
+            on = off
+        else:
+            key = (seed, round(first[0], 3))
+            if key not in cache:
+                cache[key] = world_outcome(seed, sc, action, first[0])
+            fc_v, fh_v, _m, _d = cache[key]
+            on = {"cte": fc_v, "he": fh_v}
+        for r in ("cte", "he"):
+            t_v = off[r]
+            if t_v is None or t_v < min_forecastable_s:
+                continue
+            res[r][0] += 1
+            res[r][1] += on[r] is None
+            o = _onset(alerts, r, t_v)
+            if o is not None:
+                res[r][2].append(t_v - o)
+    out = {k: getattr(pcfg, k) for k in GRID}
+    for r, (n, k, leads) in res.items():
+        out[f"{r}_preventable"] = n
+        out[f"{r}_share_prevented"] = round(k / n, 3) if n else None
+        out[f"{r}_median_lead_s"] = round(statistics.median(leads), 2) if leads else None
+    out["nominal_hours"] = round(nominal_h, 3)
+    out["false_interventions_per_hour"] = round(false_int / nominal_h, 2) if nominal_h else None
+    out["false_warnings_per_hour"] = round(false_warn / nominal_h, 2) if nominal_h else None
+    return out
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m bench.policy_sweep", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object (the default)")
+    p.add_argument("--scenarios", type=int, default=60)
+    p.add_argument("--seed0", type=int, default=5000)
+    p.add_argument("--config", default=None)
+    p.add_argument("--profile", choices=("ardupilot-plane", "ardupilot-rover"), default=None)
+    p.add_argument("--start-limit", type=float, default=4.0)
+    p.add_argument("--min-forecastable", type=float, default=10.0)
+    p.add_argument("--test-forecaster", action="store_true")
+    p.add_argument("--top", type=int, default=8)
+    args = p.parse_args(argv)
+
+    import torch
+    from tqdm import tqdm
+
+    torch.set_num_threads(1)
+    from bench.closed_loop import scenarios_for
+    from companion.app import load_forecasters
+    from companion.config import DEFAULT_ACTION, ActionConfig, default_config, load_config
+    from mavlink_io.profiles import AutopilotProfile
+
+    cfg = load_config(args.config) if args.config else default_config()
+    if args.profile:
+        prof = AutopilotProfile(args.profile)
+        cfg = dataclasses.replace(cfg, action=ActionConfig(prof, DEFAULT_ACTION[prof]))
+    fc, names = load_forecasters(cfg, args.test_forecaster)
+    t0 = time.perf_counter()
+    scen = scenarios_for(args.scenarios, args.seed0, args.start_limit or None)
+    recs = []
+    for i in tqdm(range(args.scenarios), desc="record", file=sys.stderr):
+        run, rows = record(args.seed0 + i, scen[i], cfg, fc)
+        recs.append((args.seed0 + i, scen[i], run, rows))
+    cache: dict = {}
+    action = cfg.action.action.value
+    rows = [score(recs, cfg.policy, action, args.min_forecastable, cache)]
+    for combo in tqdm(list(itertools.product(*GRID.values())), desc="policies", file=sys.stderr):
+        pcfg = dataclasses.replace(cfg.policy, **dict(zip(GRID, combo, strict=True)))
+        rows.append(score(recs, pcfg, action, args.min_forecastable, cache))
+    current, grid = rows[0], rows[1:]
+
+    def rank(r):
+        fph = r["false_interventions_per_hour"]
+        ok = fph is not None and fph <= 1.0
+        return (not ok, -(r["cte_share_prevented"] or 0), -(r["he_share_prevented"] or 0), fph or 0)
+
+    grid.sort(key=rank)
+    print(
+        json.dumps(
+            {
+                "bench": "policy_sweep",
+                "models": names,
+                "profile": cfg.action.profile.value,
+                "action": action,
+                "scenarios": args.scenarios,
+                "start_limit": args.start_limit or None,
+                "current_policy": current,
+                "best": grid[: args.top],
+                "policies": len(grid),
+                "wall_s": round(time.perf_counter() - t0, 1),
+            }
+        )
+    )
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
