@@ -20,8 +20,6 @@ from __future__ import annotations
 
 import json
 import math
-import threading
-import time
 from dataclasses import dataclass, field, fields, replace
 from typing import Any
 
@@ -29,6 +27,7 @@ import numpy as np
 
 from models.api import QUANTILES
 from models.study.grid import Trial
+from models.study.measure import device_of, latency_ms, measured, model_memory_mb
 from models.study.schema import (
     IDENTITY_COLUMNS,
     MEASURED_COLUMNS,
@@ -175,36 +174,6 @@ def _predict_all(forecaster, windows) -> np.ndarray:
     return forecaster.predict_batch(windows.batch())
 
 
-class _PeakRSS:
-    """Peak resident-set growth (MB) over the value at entry, sampled every ``period_s``."""
-
-    def __init__(self, period_s: float = 0.002) -> None:
-        import psutil
-
-        self._proc = psutil.Process()
-        self._period = period_s
-        self._stop = threading.Event()
-        self.peak_mb = 0.0
-
-    def __enter__(self) -> _PeakRSS:
-        self._base = self._proc.memory_info().rss
-        self._peak = self._base
-        self._thread = threading.Thread(target=self._sample, daemon=True)
-        self._thread.start()
-        return self
-
-    def _sample(self) -> None:
-        while not self._stop.is_set():
-            self._peak = max(self._peak, self._proc.memory_info().rss)
-            self._stop.wait(self._period)
-
-    def __exit__(self, *exc) -> None:
-        self._stop.set()
-        self._thread.join()
-        self._peak = max(self._peak, self._proc.memory_info().rss)
-        self.peak_mb = (self._peak - self._base) / 2**20
-
-
 def per_scenario_counts(windows, pred: np.ndarray, dataset, quantiles) -> list[dict]:
     """Confusion counts per episode of the scored part, for each violation quantile."""
     actual = windows.y_future.max(axis=1) >= 0.0
@@ -233,30 +202,6 @@ def per_scenario_counts(windows, pred: np.ndarray, dataset, quantiles) -> list[d
             rec[f"fn_{qkey(q)}"] = int(np.sum(~predicted & a))
         out.append(rec)
     return out
-
-
-def _latency_ms(forecaster, windows, n: int) -> tuple[float, float]:
-    """Mean and p99 of single-window ``predict`` over the first ``n`` windows (after warm-up)."""
-    from models.api import Window
-
-    n = min(n, len(windows))
-    if n == 0:
-        return math.nan, math.nan
-
-    def window(i: int) -> Window:
-        return Window(
-            windows.y_past[i], windows.past_real[i], windows.static_cat[i], windows.static_real[i]
-        )
-
-    for i in range(min(5, n)):
-        forecaster.predict(window(i))
-    times = []
-    for i in range(n):
-        w = window(i)
-        t0 = time.perf_counter()
-        forecaster.predict(w)
-        times.append((time.perf_counter() - t0) * 1e3)
-    return float(np.mean(times)), float(np.percentile(times, 99))
 
 
 def _finite(x: Any) -> float:
@@ -309,7 +254,7 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
     row["val_loss"] = _finite(min(e.val_loss for e in result.history))
     row["epochs_run"] = len(result.history)
     row["train_s"] = float(result.train_seconds)
-    row["device"] = _device_of(forecaster)
+    row["device"] = device_of(forecaster)
     row["model_mb"] = model_memory_mb(forecaster)
     scenarios: list[dict] = []
     k, h = spec.context_length, spec.horizon
@@ -331,7 +276,7 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
         pred = recorder.predictions_for(windows)
         row["peak_inference_mb"] = recorder.peak_mb
         scenarios = per_scenario_counts(windows, pred, dataset, spec.quantiles)
-        row["latency_ms_mean"], row["latency_ms_p99"] = _latency_ms(
+        row["latency_ms_mean"], row["latency_ms_p99"] = latency_ms(
             forecaster, windows, options.latency_windows
         )
     else:
@@ -362,7 +307,7 @@ class _Recording:
         return self.inner.predict(window)
 
     def predict_batch(self, batch):
-        pred, self.peak_mb = _measured(self.inner, lambda: self.inner.predict_batch(batch))
+        pred, self.peak_mb = measured(self.inner, lambda: self.inner.predict_batch(batch))
         self._last = (np.asarray(batch.y_past), pred)
         return pred
 
@@ -379,40 +324,3 @@ class _Recording:
 def _reseed(forecaster) -> None:
     """Restart the noise stream of a ``TorchForecaster`` (only DeepAR draws from it)."""
     forecaster.reseed()
-
-
-def _device_of(forecaster) -> str:
-    import torch
-
-    p = next(forecaster.module.parameters(), None)
-    if p is not None and p.device.type == "cuda":
-        return f"cuda:{torch.cuda.get_device_name(p.device)}"
-    import platform
-
-    return f"cpu:{platform.processor() or platform.machine()}:1-thread"
-
-
-def _measured(forecaster, call) -> tuple[np.ndarray, float]:
-    """Run ``call()`` (a whole-part forecast); also return its peak memory growth, MB (CUDA:
-    max allocated over the value before; CPU: sampled RSS growth, approximate)."""
-    import torch
-
-    p = next(forecaster.module.parameters(), None)
-    if p is not None and p.device.type == "cuda":
-        torch.cuda.synchronize(p.device)
-        base = torch.cuda.memory_allocated(p.device)
-        torch.cuda.reset_peak_memory_stats(p.device)
-        pred = call()
-        torch.cuda.synchronize(p.device)
-        return pred, (torch.cuda.max_memory_allocated(p.device) - base) / 2**20
-    with _PeakRSS() as peak:
-        pred = call()
-    return pred, peak.peak_mb
-
-
-def model_memory_mb(forecaster) -> float:
-    """Parameter and buffer bytes of the forecaster's torch module, MB."""
-    module = forecaster.module
-    n = sum(p.numel() * p.element_size() for p in module.parameters())
-    n += sum(b.numel() * b.element_size() for b in module.buffers())
-    return n / 2**20
