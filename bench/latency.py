@@ -12,7 +12,8 @@ Our models are measured through ``Forecaster.predict`` (normalisation, TorchScri
 de-normalisation included) at the study's sizes (TFT state 160, 4 heads; h = 3, cm = 3) with
 untrained weights (latency does not depend on their values). ``tft`` uses the static-context
 cache the live monitor gets for free within an episode; ``p50_ms_no_cache`` / ``p99_ms_no_cache``
-recompute the static part on every call. Each model runs in its own subprocess so peak memory is
+recompute the static part on every call. ``tft_default_cte`` is the shipped, trained default
+(its own state size). Each model runs in its own subprocess so peak memory is
 its own.
 """
 
@@ -27,6 +28,7 @@ import sys
 import time
 
 OURS = ("tft", "mqcnn", "seq2seq", "deepar")
+SHIPPED = ("tft_default_cte",)  # the shipped default (trained, its own size)
 PF = ("pytorch_forecasting_tft_forward", "pytorch_forecasting_tft")
 K, H = 9, 3
 
@@ -94,10 +96,16 @@ def _ours(kind: str, n: int) -> dict:
     w = make_windows(ds, schema, K, H, Part.TEST)
     window = Window(w.y_past[0], w.past_real[0], w.static_cat[0], w.static_real[0])
     base = _rss_mb()
-    spec = ForecastSpec(kind, "cte", H, K // H, 1.0, QUANTILES, schema)
-    params = PRESETS[kind]["paper"]
-    module = build_module(kind, dims_for(spec), params)
-    fc = TorchForecaster(module, spec, Normalizer.fit(ds, schema), params=params)
+    if kind == "tft_default_cte":
+        from models import load_default
+
+        fc = load_default("cte")
+        module, kind = fc.module, "tft"
+    else:
+        spec = ForecastSpec(kind, "cte", H, K // H, 1.0, QUANTILES, schema)
+        params = PRESETS[kind]["paper"]
+        module = build_module(kind, dims_for(spec), params)
+        fc = TorchForecaster(module, spec, Normalizer.fit(ds, schema), params=params)
     out = fc.predict(window)
     assert out.shape == (H, len(QUANTILES)) and np.all(np.diff(out, axis=-1) >= 0)
     res = _timed(lambda: fc.predict(window), n, warmup=max(50, n // 10))
@@ -106,6 +114,7 @@ def _ours(kind: str, n: int) -> dict:
         res["p50_ms_no_cache"], res["p99_ms_no_cache"] = nc["p50_ms"], nc["p99_ms"]
     res["param_mb"] = _param_mb(module)
     res["n_params"] = int(sum(p.numel() for p in module.parameters()))
+    res["state_size"] = fc.params.hidden_size if kind == "tft" else None
     if kind == "deepar":
         res["n_samples"] = fc.n_samples
     res["peak_rss_increase_mb"] = round(_peak_mb() - base, 1)
@@ -203,7 +212,7 @@ def _pf(name: str, n: int) -> dict:
 
 def _worker(name: str, n: int) -> dict:
     _one_thread()
-    return _ours(name, n) if name in OURS else _pf(name, n)
+    return _ours(name, n) if name in OURS + SHIPPED else _pf(name, n)
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -213,7 +222,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument(
         "--n-pf-predict", type=int, default=40, help="timed pytorch-forecasting predicts"
     )
-    ap.add_argument("--models", default=",".join(OURS + PF), help="comma-separated subset")
+    ap.add_argument(
+        "--models", default=",".join(OURS + SHIPPED + PF), help="comma-separated subset"
+    )
     ap.add_argument("--worker", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args(argv)
     if args.worker:
