@@ -346,6 +346,10 @@ def render_tables(
         f"requirements {', '.join(config.targets)}; windows (h, cm) "
         f"{', '.join(str(w) for w in config.windows)}; {config.repetitions} repetitions.",
         "",
+        "Protocol note: each final run is fitted on the training part with early stopping on "
+        "the validation part (models.train has no train+validation refit yet; the paper refits "
+        "the chosen candidate on both) and scored on the test part with rolling windows.",
+        "",
     ]
     sections: list[Callable[[], list[str]]] = [
         lambda: hparams_section(out_dir, config),

@@ -49,7 +49,7 @@ def test_smoke_study_runs_end_to_end_and_resumes_instantly(tmp_path):
         assert heading in md
     assert (out / "rq3_cte.png").stat().st_size > 1000
     # The budget is about 2 minutes here; allow slack for a loaded shared machine.
-    assert elapsed < 240, f"smoke study took {elapsed:.0f} s"
+    assert elapsed < 300, f"smoke study took {elapsed:.0f} s"
 
     again = _companion("study", "--config", "configs/study_smoke.yaml", "--out", str(out),
                        "--no-progress", timeout=120)  # fmt: skip
