@@ -78,6 +78,7 @@ class LiveMonitor:
     ) -> None:
         from companion.core import MonitorCore
 
+        warm_up(forecasters)
         if not options.time_scale > 0:
             from companion.errors import CompanionError
 
@@ -315,6 +316,28 @@ class LiveMonitor:
         text = "Link: " + " ".join(f"{v} {short[k]}" for k, v in delta.items() if v)
         self._event(now_ns, "bad-input", text)
         dispatcher.transport.send_statustext(int(Severity.NOTICE), text[:50], now_ns)
+
+
+def warm_up(forecasters: Mapping[Requirement, Forecaster], calls: int = 3) -> None:
+    """Run each forecaster on a neutral window ``calls`` times before the loop starts: the
+    first calls of a TorchScript model profile and optimise the graph (~100 ms each), which
+    must not land on the first live control cycles."""
+    import numpy as np
+
+    from models.api import Window
+
+    for f in forecasters.values():
+        sp = f.spec
+        k = sp.context_length
+        sch = sp.schema
+        w = Window(
+            np.zeros(k),
+            np.zeros((k, len(sch.past_real))),
+            np.zeros(len(sch.static_cat), dtype=np.int64),
+            np.zeros(len(sch.static_real)),
+        )
+        for _ in range(calls):
+            f.predict(w)
 
 
 def load_forecasters(

@@ -28,7 +28,7 @@ from companion.config import DEFAULT_ACTION, ActionConfig, AutopilotProfile, Mon
 from companion.errors import CompanionError
 
 DEMO_SEED = 53
-DEMO_SPEEDUP = 6.0
+DEMO_SPEEDUP = 2.5
 EMULATOR_PROFILES = ("ardupilot-plane", "ardupilot-rover")
 DEMO_STALE_S = 2.5
 _AFTER_VIOLATION_S = 25.0  # simulated seconds kept after the counterfactual violation
