@@ -41,6 +41,13 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     )
     p.add_argument("--config", metavar="YAML", help="monitor.yaml (default: built-in defaults)")
     p.add_argument(
+        "--threads",
+        type=int,
+        default=1,
+        help="torch threads for the forecasters (default 1: more threads oversubscribe a "
+        "shared CPU and slow replays down many times)",
+    )
+    p.add_argument(
         "--progress",
         action=argparse.BooleanOptionalAction,
         default=None,
@@ -56,6 +63,11 @@ def _replay(args: argparse.Namespace) -> int:
     from replay.run import load_forecasters, replay_config, run_replay
 
     cfg = replay_config(args.config, args.quantile)
+    specs = list(args.model or ()) + [cfg.requirement(r).model for r in cfg.enabled_requirements]
+    if any(not s.startswith("analytic:") for s in specs):
+        import torch  # before loading: model loading is slow with oversubscribed threads too
+
+        torch.set_num_threads(max(1, args.threads))
     forecasters = load_forecasters(cfg, args.model)
     summary = run_replay(
         args.files, cfg, forecasters, report=args.report, speed=args.speed, progress=args.progress
