@@ -75,7 +75,9 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     d.add_argument(
         "--seed", type=int, default=None, help="scenario seed (default: a violating one)"
     )
-    d.add_argument("--speedup", type=float, default=None, help="simulated s per wall s (default 2.5)")
+    d.add_argument(
+        "--speedup", type=float, default=None, help="simulated s per wall s (default 2.5)"
+    )
     d.add_argument("--json", action="store_true", help="print the summary as one JSON object")
     d.add_argument("--plot", metavar="OUT.png", help="plot file (default demo.png)")
     d.add_argument(
