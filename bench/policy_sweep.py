@@ -179,6 +179,12 @@ def main(argv=None) -> int:
     p.add_argument("--min-forecastable", type=float, default=10.0)
     p.add_argument("--test-forecaster", action="store_true")
     p.add_argument("--top", type=int, default=8)
+    p.add_argument(
+        "--actions",
+        default=None,
+        help="comma-separated actions to evaluate on one recording (hold, manual, disarm); "
+        "default: the config's",
+    )
     args = p.parse_args(argv)
 
     import torch
@@ -201,32 +207,33 @@ def main(argv=None) -> int:
     for i in tqdm(range(args.scenarios), desc="record", file=sys.stderr):
         run, rows = record(args.seed0 + i, scen[i], cfg, fc)
         recs.append((args.seed0 + i, scen[i], run, rows))
-    cache: dict = {}
-    action = cfg.action.action.value
-    rows = [score(recs, cfg.policy, action, args.min_forecastable, cache)]
-    for combo in tqdm(list(itertools.product(*GRID.values())), desc="policies", file=sys.stderr):
-        pcfg = dataclasses.replace(cfg.policy, **dict(zip(GRID, combo, strict=True)))
-        rows.append(score(recs, pcfg, action, args.min_forecastable, cache))
-    current, grid = rows[0], rows[1:]
 
     def rank(r):
         fph = r["false_interventions_per_hour"]
         ok = fph is not None and fph <= 1.0
         return (not ok, -(r["cte_share_prevented"] or 0), -(r["he_share_prevented"] or 0), fph or 0)
 
-    grid.sort(key=rank)
+    actions = args.actions.split(",") if args.actions else [cfg.action.action.value]
+    per_action = {}
+    combos = list(itertools.product(*GRID.values()))
+    for action in actions:
+        cache: dict = {}
+        current = score(recs, cfg.policy, action, args.min_forecastable, cache)
+        grid = []
+        for combo in tqdm(combos, desc=f"policies ({action})", file=sys.stderr):
+            pcfg = dataclasses.replace(cfg.policy, **dict(zip(GRID, combo, strict=True)))
+            grid.append(score(recs, pcfg, action, args.min_forecastable, cache))
+        grid.sort(key=rank)
+        per_action[action] = {"current_policy": current, "best": grid[: args.top]}
     print(
         json.dumps(
             {
                 "bench": "policy_sweep",
                 "models": names,
-                "profile": cfg.action.profile.value,
-                "action": action,
                 "scenarios": args.scenarios,
                 "start_limit": args.start_limit or None,
-                "current_policy": current,
-                "best": grid[: args.top],
-                "policies": len(grid),
+                "policies": len(combos),
+                "actions": per_action,
                 "wall_s": round(time.perf_counter() - t0, 1),
             }
         )
