@@ -8,12 +8,15 @@
      "violation": {"0.5": {tp, fp, fn, tn, precision, recall, f3, lead_time_s, ...}, ...},
      "lead_time_s": <lead time at alarm_quantile>,
      "baselines": {"reactive": {..., "margin": m}, "persistence": {...}},
-     "y_noise_std": 0.0}
+     "y_noise_std": 0.0,
+     "reactive_lead_matched": {...}}
 
 A violation is predicted for a window when the maximum over the horizon of a quantile is >= 0
 and is true when the maximum of the actual metric over the horizon is >= 0. The reactive
 baseline alarms when the current metric is >= -margin, the margin (target units) maximising F3
 on the validation part; persistence forecasts the current value for every step and quantile.
+``reactive_lead_matched`` is the reactive monitor at the smallest margin whose lead time is at
+least the forecaster's (at ``alarm_quantile``), for an F3 comparison at an equal lead time.
 """
 
 from __future__ import annotations
@@ -93,6 +96,20 @@ def choose_margin(val: WindowArrays, dt_s: float) -> float:
     return best_m
 
 
+def lead_matched_reactive(
+    test: WindowArrays, lead_s: float | None, dt_s: float
+) -> ViolationMetrics:
+    """The reactive baseline at the smallest grid margin whose median lead time on ``test`` is
+    at least ``lead_s`` (chosen on the test part itself: favours the baseline), for comparing
+    F3 at an equal lead time. With no reachable lead, the largest margin."""
+    best = None
+    for m in MARGIN_GRID:
+        best = _reactive(test, float(m), dt_s)
+        if lead_s is None or (best.lead_time_s is not None and best.lead_time_s >= lead_s):
+            break
+    return best
+
+
 def perturb(w: WindowArrays, std: float, seed: int) -> WindowArrays:
     """Windows whose past metric carries i.i.d. Gaussian noise of ``std`` (target units), as the
     monitor's fused estimate would; targets stay the ground truth."""
@@ -145,6 +162,8 @@ def evaluate(
     baselines = {"reactive": _reactive(test, margin, dt)}
     persist = _reactive(test, 0.0, dt)
     baselines["persistence"] = ViolationMetrics(**{**persist.__dict__, "margin": None})
+    alarm = violation.get(ALARM_QUANTILE)
+    matched = lead_matched_reactive(test, None if alarm is None else alarm.lead_time_s, dt)
     model = {
         "kind": spec.kind,
         "target": spec.target,
@@ -160,6 +179,7 @@ def evaluate(
         "episodes_with_violation": int(len(np.unique(test.episode[actual]))),
         **(data_info or {}),
     }
+    extra = {"reactive_lead_matched": matched.to_json()}
     return EvalReport(
-        model, data, len(test), risks, violation, baselines, ALARM_QUANTILE, y_noise_std
+        model, data, len(test), risks, violation, baselines, ALARM_QUANTILE, y_noise_std, extra
     )

@@ -101,11 +101,15 @@ def lead_times(
     onset = (y_now < 0) & (y_next >= 0)
     idx = np.flatnonzero(onset)
     # run-length of consecutive warnings ending at each window (same episode, consecutive origin)
-    run = np.zeros(len(warn), np.int64)
     contiguous = np.r_[False, (episode[1:] == episode[:-1]) & (origin[1:] == origin[:-1] + 1)]
-    for i in range(len(warn)):  # one pass; N is at most a few 1e5
-        if warn[i]:
-            run[i] = run[i - 1] + 1 if (i > 0 and contiguous[i]) else 1
+    prev_warn = np.r_[False, warn[:-1]]
+    start = warn & ~(contiguous & prev_warn)
+    run = np.zeros(len(warn), np.int64)
+    if warn.any():
+        run_id = np.cumsum(start)
+        start_pos = np.flatnonzero(start)
+        pos = np.arange(len(warn))
+        run[warn] = pos[warn] - start_pos[run_id[warn] - 1] + 1
     times = [float(run[i]) * dt_s for i in idx if run[i] > 0]
     return times, int(len(idx))
 
