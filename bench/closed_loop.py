@@ -22,7 +22,9 @@ Definitions (per requirement r, thresholds 5 m / 5 deg):
 - lead time: first violation minus the onset of the warning (WARNING or CRITICAL of r) that
   was active at it, in the disabled arm; missed when none was.
 - false intervention: an action request in a nominal scenario (no violation of any
-  requirement in the disabled arm), per hour of its taxiing.
+  requirement in the disabled arm), per hour of its taxiing; every request of the
+  warnings-only arm counts (as if the operator resumed after each one), the conservative
+  count: with the action enabled at most the first one happens per run.
 """
 
 from __future__ import annotations
@@ -60,6 +62,17 @@ def scenarios_for(n: int, seed0: int, start_limit: float | None):
     return sample_scenarios(n, seed0, ScenarioSpace(start_cte_m=lim, start_he_deg=lim))
 
 
+@dataclasses.dataclass(frozen=True)
+class _WorldOnly:
+    """The enabled arm's outcome from sim_driver.world_outcome (same fields as used below)."""
+
+    first_cte_violation_s: float | None
+    first_he_violation_s: float | None
+
+    def first_violation_s(self, req):
+        return self.first_cte_violation_s if req.value == "cte" else self.first_he_violation_s
+
+
 def evaluate(
     n: int,
     seed0: int,
@@ -68,9 +81,17 @@ def evaluate(
     min_forecastable_s: float,
     progress=True,
     start_limit: float | None = None,
+    full: bool = False,
+    recordings: list | None = None,
 ):
+    """Both arms over ``n`` scenarios. The enabled arm is, per scenario with an action
+    request, either re-simulated with the monitor in the loop (``full``) or the world replayed
+    with the autopilot's reaction to the first request (``sim_driver.world_outcome``: the same
+    stepping, tested equal). ``recordings`` (a list) receives the policy inputs per scenario
+    for bench.policy_sweep."""
+    from bench.policy_sweep import record
     from companion.decisions import Requirement
-    from companion.sim_driver import run_closed_loop
+    from companion.sim_driver import run_closed_loop, world_outcome
 
     scen = scenarios_for(n, seed0, start_limit)
     rows = []
@@ -79,12 +100,18 @@ def evaluate(
         from tqdm import tqdm
 
         it = tqdm(it, desc="closed loop", file=sys.stderr)
+    action = cfg.action.action.value
     for i in it:
         seed = seed0 + i
-        kw = {"scenario": scen[i]}
-        off = run_closed_loop(seed, cfg, forecasters, action_enabled=False, **kw)
-        requested = bool(off.outcomes)
-        on = run_closed_loop(seed, cfg, forecasters, True, **kw) if requested else None
+        off, policy_rows = record(seed, scen[i], cfg, forecasters)
+        if recordings is not None:
+            recordings.append((seed, scen[i], off, policy_rows))
+        on = None
+        if off.outcomes and full:
+            on = run_closed_loop(seed, cfg, forecasters, True, scenario=scen[i])
+        elif off.outcomes and action != "warn":
+            t_a = off.outcomes[0].t_ns / 1e9
+            on = _WorldOnly(*world_outcome(seed, scen[i], action, t_a)[:2])
         rows.append((seed, off, on))
     out: dict = {}
     for req in (Requirement.CTE, Requirement.HE):
@@ -189,6 +216,17 @@ def main(argv=None) -> int:
     p.add_argument("--test-forecaster", action="store_true", help="analytic test model")
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--details", action="store_true", help="include one row per scenario")
+    p.add_argument(
+        "--full",
+        action="store_true",
+        help="re-simulate the enabled arm with the monitor in the loop (slower; the default "
+        "replays the world with the autopilot's reaction to the first request)",
+    )
+    p.add_argument(
+        "--sweep",
+        action="store_true",
+        help="also rank alert-policy settings on the same recording (bench.policy_sweep)",
+    )
     args = p.parse_args(argv)
 
     import torch
@@ -205,8 +243,17 @@ def main(argv=None) -> int:
     fc, names = load_forecasters(cfg, args.test_forecaster)
     t0 = time.perf_counter()
     limit = args.start_limit or None
+    recs: list = []
     res = evaluate(
-        args.scenarios, args.seed0, cfg, fc, args.min_forecastable, not args.quiet, limit
+        args.scenarios,
+        args.seed0,
+        cfg,
+        fc,
+        args.min_forecastable,
+        not args.quiet,
+        limit,
+        full=args.full,
+        recordings=recs if args.sweep else None,
     )
     if not args.details:
         res.pop("per_scenario")
@@ -229,8 +276,15 @@ def main(argv=None) -> int:
             "cte_prevented_ge_0.9": goal_cte is not None and goal_cte >= 0.9,
             "false_interventions_per_hour_le_1": fph is not None and fph <= 1.0,
         },
+        "enabled_arm": "re-simulated" if args.full else "world replay after the first request",
         "wall_s": round(time.perf_counter() - t0, 1),
     }
+    if args.sweep:
+        from bench.policy_sweep import sweep
+
+        result["policy_sweep"] = sweep(
+            recs, cfg, [cfg.action.action.value], args.min_forecastable, 5
+        )
     print(json.dumps(result))
     return 0
 

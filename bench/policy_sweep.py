@@ -75,11 +75,12 @@ def _requantile(f, q: float):
 
 
 def replay_policy(rows, pcfg):
-    """(alerts [(t_s, kind, req)], first action (t_s, req) or None) under policy ``pcfg``."""
+    """(alerts [(t_s, kind, req)], first action (t_s, req) or None, number of action
+    requests) under policy ``pcfg``."""
     from companion.policy import RequirementPolicy
 
     pols = {}
-    alerts, first = [], None
+    alerts, first, n_req = [], None, 0
     was_active = False
     for t_ns, active, per in rows:
         if was_active and not active:
@@ -93,9 +94,11 @@ def replay_policy(rows, pcfg):
                 pol = pols[req] = RequirementPolicy(req, pcfg, True)
             _d, al, acts = pol.step(t_ns, _requantile(f, pcfg.quantile), m, reason)
             alerts.extend((a.t_ns / 1e9, a.kind.value, req.value) for a in al)
-            if acts and first is None:
-                first = (acts[0].t_ns / 1e9, req.value)
-    return alerts, first
+            if acts:
+                n_req += len(acts)
+                if first is None:
+                    first = (acts[0].t_ns / 1e9, req.value)
+    return alerts, first, n_req
 
 
 def warning_onsets(alerts) -> int:
@@ -131,11 +134,11 @@ def score(recs, pcfg, action: str, min_forecastable_s: float, cache: dict) -> di
     nominal_h = 0.0
     false_int = false_warn = 0
     for seed, sc, run, rows in recs:
-        alerts, first = replay_policy(rows, pcfg)
+        alerts, first, n_req = replay_policy(rows, pcfg)
         off = {"cte": run.first_cte_violation_s, "he": run.first_he_violation_s}
         if off["cte"] is None and off["he"] is None:
             nominal_h += run.duration_s / 3600
-            false_int += first is not None
+            false_int += n_req  # every request, as if the operator resumed after each
             false_warn += warning_onsets(alerts)
             continue
         if first is None:
@@ -164,6 +167,30 @@ def score(recs, pcfg, action: str, min_forecastable_s: float, cache: dict) -> di
     out["false_interventions_per_hour"] = round(false_int / nominal_h, 2) if nominal_h else None
     out["false_warnings_per_hour"] = round(false_warn / nominal_h, 2) if nominal_h else None
     return out
+
+
+def _rank(r):
+    fph = r["false_interventions_per_hour"]
+    ok = fph is not None and fph <= 1.0
+    return (not ok, -(r["cte_share_prevented"] or 0), -(r["he_share_prevented"] or 0), fph or 0)
+
+
+def sweep(recs, cfg, actions, min_forecastable_s: float, top: int) -> dict:
+    """{action: {"current_policy": row, "best": [rows]}} over GRID for recorded scenarios."""
+    from tqdm import tqdm
+
+    combos = list(itertools.product(*GRID.values()))
+    per_action = {}
+    for action in actions:
+        cache: dict = {}
+        current = score(recs, cfg.policy, action, min_forecastable_s, cache)
+        grid = []
+        for combo in tqdm(combos, desc=f"policies ({action})", file=sys.stderr):
+            pcfg = dataclasses.replace(cfg.policy, **dict(zip(GRID, combo, strict=True)))
+            grid.append(score(recs, pcfg, action, min_forecastable_s, cache))
+        grid.sort(key=_rank)
+        per_action[action] = {"current_policy": current, "best": grid[:top]}
+    return per_action
 
 
 def main(argv=None) -> int:
@@ -208,23 +235,9 @@ def main(argv=None) -> int:
         run, rows = record(args.seed0 + i, scen[i], cfg, fc)
         recs.append((args.seed0 + i, scen[i], run, rows))
 
-    def rank(r):
-        fph = r["false_interventions_per_hour"]
-        ok = fph is not None and fph <= 1.0
-        return (not ok, -(r["cte_share_prevented"] or 0), -(r["he_share_prevented"] or 0), fph or 0)
-
     actions = args.actions.split(",") if args.actions else [cfg.action.action.value]
-    per_action = {}
+    per_action = sweep(recs, cfg, actions, args.min_forecastable, args.top)
     combos = list(itertools.product(*GRID.values()))
-    for action in actions:
-        cache: dict = {}
-        current = score(recs, cfg.policy, action, args.min_forecastable, cache)
-        grid = []
-        for combo in tqdm(combos, desc=f"policies ({action})", file=sys.stderr):
-            pcfg = dataclasses.replace(cfg.policy, **dict(zip(GRID, combo, strict=True)))
-            grid.append(score(recs, pcfg, action, args.min_forecastable, cache))
-        grid.sort(key=rank)
-        per_action[action] = {"current_policy": current, "best": grid[: args.top]}
     print(
         json.dumps(
             {
