@@ -227,6 +227,12 @@ def main(argv=None) -> int:
         action="store_true",
         help="also rank alert-policy settings on the same recording (bench.policy_sweep)",
     )
+    p.add_argument(
+        "--sweep-actions",
+        default=None,
+        metavar="A,B",
+        help="actions the sweep evaluates (hold, manual, disarm); default: the config's",
+    )
     args = p.parse_args(argv)
 
     import torch
