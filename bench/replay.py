@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import math
 import os
 import platform
 import tempfile
@@ -73,12 +74,13 @@ def main(argv=None) -> int:
             synth_packets(scenario, seed, index, telemetry_hz=args.telemetry_hz, preroll_s=pre)
         )
         n_packets = write_tlog(log, packets)
-        parse = []
+        parse, parse_cpu = [], []
         for _ in range(args.repeat):
-            t0 = time.perf_counter()
+            t0, c0 = time.perf_counter(), time.process_time()
             src = make_source(log)
             n_samples = sum(1 for _ in src.samples())
             parse.append(time.perf_counter() - t0)
+            parse_cpu.append(time.process_time() - c0)
         walls, cpus, run = [], [], None
         for _ in range(args.repeat):
             c0 = time.process_time()
@@ -86,6 +88,26 @@ def main(argv=None) -> int:
             cpus.append(time.process_time() - c0)
             walls.append(run.wall_s)
         size = log.stat().st_size
+        # Where the CPU time goes: the core on pre-decoded samples, without and with models.
+        import dataclasses
+
+        from replay.driver import drive, make_core
+
+        samples = list(make_source(log).samples())
+        off = dataclasses.replace(
+            cfg,
+            cte=dataclasses.replace(cfg.cte, enabled=False),
+            he=dataclasses.replace(cfg.he, enabled=False),
+        )
+        split = {}
+        for name, c, f in (("core_cpu_s", off, {}), ("core_and_models_cpu_s", cfg, forecasters)):
+            best = math.inf
+            for _ in range(args.repeat):
+                core = make_core(c, f)
+                c0 = time.process_time()
+                drive(core, samples)
+                best = min(best, time.process_time() - c0)
+            split[name] = best
     wall = min(walls)
     out = {
         "bench": "replay",
@@ -106,6 +128,11 @@ def main(argv=None) -> int:
         "goal_realtime_factor": 500.0,
         "parse_decode_s": min(parse),
         "core_and_forecast_s": max(0.0, wall - min(parse)),
+        "cpu_split_s": {
+            "parse_decode": min(parse_cpu),
+            "core_without_models": split["core_cpu_s"],
+            "models": split["core_and_models_cpu_s"] - split["core_cpu_s"],
+        },
         "batched_forecasts": False,
         "models": {r.value: f.spec.kind for r, f in forecasters.items()},
         "model_files": args.model,
