@@ -220,6 +220,12 @@ def _demo(args: argparse.Namespace) -> int:
     from companion.demo import DemoOptions, run_demo
 
     cfg = _load_config(args.config)
+    if not args.test_forecaster:
+        import torch
+
+        # One thread: torch's default (all cores) oversubscribes a shared CPU, and a forecast
+        # that takes longer than dt / speed-up breaks the monitor's windows.
+        torch.set_num_threads(1)
     opts = DemoOptions(
         seed=args.seed,
         speedup=args.speedup,
