@@ -84,7 +84,8 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
         "--profile",
         choices=("ardupilot-plane", "ardupilot-rover"),
         default=None,
-        help="autopilot the emulator imitates (default: the config's action profile)",
+        help="autopilot the emulator imitates, with its default action (default: "
+        "ardupilot-rover, HOLD; ardupilot-plane: MANUAL with a simulated pilot)",
     )
     d.add_argument("--port", type=int, default=0, help="UDP port on 127.0.0.1 (default: free)")
     d.add_argument("--log", metavar="OUT.jsonl", help="JSONL cycle log of the monitor")

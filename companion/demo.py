@@ -2,7 +2,8 @@
 
 The emulator runs as a separate process (``python -m sim.emulator --conn udpout:127.0.0.1:PORT``)
 on a scenario whose learned estimator fails (default seed :data:`DEMO_SEED`: the estimator locks
-onto a parallel line and the aircraft drifts out of the 5 m corridor ~44 s into the run). The
+onto a parallel line and the aircraft drifts out of the 5 m corridor ~44 s into the run), by
+default as ArduPilot Rover with HOLD as the action (:data:`DEMO_PROFILE`). The
 monitor is :class:`companion.app.LiveMonitor`, the same code as ``companion --conn``, with its
 clock scaled by the emulator's speed-up.
 
@@ -29,6 +30,10 @@ from companion.errors import CompanionError
 
 DEMO_SEED = 53
 DEMO_SPEEDUP = 2.5
+# Rover HOLD brakes to a stop: on the default seed it keeps the aircraft inside the corridor.
+# With Plane MANUAL the simulated pilot (1 s reaction) recovers, but only after |cte| touched
+# 5.07 m; `--profile ardupilot-plane` shows that case.
+DEMO_PROFILE = "ardupilot-rover"
 EMULATOR_PROFILES = ("ardupilot-plane", "ardupilot-rover")
 DEMO_STALE_S = 2.5
 _AFTER_VIOLATION_S = 25.0  # simulated seconds kept after the counterfactual violation
@@ -257,11 +262,7 @@ def run_demo(cfg: MonitorConfig, opts: DemoOptions) -> DemoResult:
     speedup = DEMO_SPEEDUP if opts.speedup is None else opts.speedup
     if not speedup > 0:
         raise CompanionError(f"--speedup {speedup}: expected > 0")
-    profile = opts.profile or (
-        cfg.action.profile.value
-        if cfg.action.profile.value in EMULATOR_PROFILES
-        else "ardupilot-plane"
-    )
+    profile = opts.profile or DEMO_PROFILE
     cfg = _demo_config(cfg, profile)
     cf = counterfactual(seed)
     duration = opts.duration_s
