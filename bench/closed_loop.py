@@ -233,6 +233,11 @@ def main(argv=None) -> int:
         metavar="A,B",
         help="actions the sweep evaluates (hold, manual, disarm); default: the config's",
     )
+    p.add_argument(
+        "--save-recordings",
+        metavar="OUT.pkl",
+        help="keep the warnings-only recordings for `bench.policy_sweep --recordings`",
+    )
     args = p.parse_args(argv)
 
     import torch
@@ -259,7 +264,7 @@ def main(argv=None) -> int:
         not args.quiet,
         limit,
         full=args.full,
-        recordings=recs if args.sweep else None,
+        recordings=recs if args.sweep or args.save_recordings else None,
     )
     if not args.details:
         res.pop("per_scenario")
@@ -288,9 +293,13 @@ def main(argv=None) -> int:
     if args.sweep:
         from bench.policy_sweep import sweep
 
-        result["policy_sweep"] = sweep(
-            recs, cfg, [cfg.action.action.value], args.min_forecastable, 5
-        )
+        acts = (args.sweep_actions or cfg.action.action.value).split(",")
+        result["policy_sweep"] = sweep(recs, cfg, acts, args.min_forecastable, 5)
+    if args.save_recordings:
+        import pickle
+
+        with open(args.save_recordings, "wb") as f:
+            pickle.dump(recs, f)
     print(json.dumps(result))
     return 0
 

@@ -189,7 +189,14 @@ def sweep(recs, cfg, actions, min_forecastable_s: float, top: int) -> dict:
             pcfg = dataclasses.replace(cfg.policy, **dict(zip(GRID, combo, strict=True)))
             grid.append(score(recs, pcfg, action, min_forecastable_s, cache))
         grid.sort(key=_rank)
-        per_action[action] = {"current_policy": current, "best": grid[:top]}
+        # The quietest policy that still prevents >= 90 % of the cte violations.
+        ok90 = [r for r in grid if (r["cte_share_prevented"] or 0) >= 0.9]
+        quiet = min(ok90, key=lambda r: r["false_interventions_per_hour"] or 0, default=None)
+        per_action[action] = {
+            "current_policy": current,
+            "best": grid[:top],
+            "quietest_cte90": quiet,
+        }
     return per_action
 
 
@@ -206,6 +213,11 @@ def main(argv=None) -> int:
     p.add_argument("--min-forecastable", type=float, default=10.0)
     p.add_argument("--test-forecaster", action="store_true")
     p.add_argument("--top", type=int, default=8)
+    p.add_argument(
+        "--recordings",
+        metavar="IN.pkl",
+        help="reuse `bench.closed_loop --save-recordings` instead of simulating",
+    )
     p.add_argument(
         "--actions",
         default=None,
@@ -229,11 +241,18 @@ def main(argv=None) -> int:
         cfg = dataclasses.replace(cfg, action=ActionConfig(prof, DEFAULT_ACTION[prof]))
     fc, names = load_forecasters(cfg, args.test_forecaster)
     t0 = time.perf_counter()
-    scen = scenarios_for(args.scenarios, args.seed0, args.start_limit or None)
-    recs = []
-    for i in tqdm(range(args.scenarios), desc="record", file=sys.stderr):
-        run, rows = record(args.seed0 + i, scen[i], cfg, fc)
-        recs.append((args.seed0 + i, scen[i], run, rows))
+    if args.recordings:
+        import pickle
+
+        with open(args.recordings, "rb") as f:
+            recs = pickle.load(f)
+        args.scenarios = len(recs)
+    else:
+        scen = scenarios_for(args.scenarios, args.seed0, args.start_limit or None)
+        recs = []
+        for i in tqdm(range(args.scenarios), desc="record", file=sys.stderr):
+            run, rows = record(args.seed0 + i, scen[i], cfg, fc)
+            recs.append((args.seed0 + i, scen[i], run, rows))
 
     actions = args.actions.split(",") if args.actions else [cfg.action.action.value]
     per_action = sweep(recs, cfg, actions, args.min_forecastable, args.top)
