@@ -1,6 +1,7 @@
 """Fusion of autopilot telemetry into the runway-frame state the safety metric is computed on.
 
-Two constant-velocity filterpy Kalman filters, independent because lateral position and
+Two constant-velocity Kalman filters (filterpy's equations written out in floats, see
+``_Channel``), independent because lateral position and
 heading are measured by different sensors:
 
 - lateral: x = [cte_m, cte_rate_mps], fed by GLOBAL_POSITION_INT (position through
@@ -22,7 +23,6 @@ import math
 from enum import Enum
 
 import numpy as np
-from filterpy.kalman import KalmanFilter
 
 from companion.config import FusionConfig
 from companion.decisions import FusedState
@@ -48,23 +48,31 @@ class FixOutcome(Enum):
     IGNORED = "ignored"  # out of order or not finite
 
 
-def _cv_matrices(dt: float, accel_var: float) -> tuple[np.ndarray, np.ndarray]:
-    # Constant velocity with piecewise-constant white acceleration of variance accel_var.
-    F = np.array([[1.0, dt], [0.0, 1.0]])
-    dt2 = dt * dt
-    Q = accel_var * np.array([[dt2 * dt2 / 4.0, dt2 * dt / 2.0], [dt2 * dt / 2.0, dt2]])
-    return F, Q
-
-
 class _Channel:
-    """One 2-state filter with gating, counters and its own time."""
+    """One 2-state constant-velocity filter with gating, counters and its own time.
+
+    The maths is filterpy's ``KalmanFilter`` (predict ``P = F P F' + Q``; update with the
+    Joseph form ``P = (I - KH) P (I - KH)' + K R K'``) written out in floats for the two
+    measurement models used here, H = I (2-D) and H = [1 0] (1-D): it runs on every sample
+    and filterpy's generic numpy code (deep copies, ``inv``, small matmuls) cost ~10x more.
+    Q is piecewise-constant white acceleration of variance ``accel_var``.
+    """
 
     def __init__(
         self, accel_var: float, R: np.ndarray, H: np.ndarray, gate: float, max_rejects: int
     ):
-        self.kf = KalmanFilter(dim_x=2, dim_z=H.shape[0])
-        self.kf.H = H
-        self.kf.R = R
+        self.dim_z = int(H.shape[0])
+        if self.dim_z == 2:
+            if not np.array_equal(H, np.eye(2)):
+                raise ValueError(f"_Channel: 2-D measurements need H = I, found {H.tolist()}")
+        elif not np.array_equal(H, np.array([[1.0, 0.0]])):
+            raise ValueError(f"_Channel: 1-D measurements need H = [1 0], found {H.tolist()}")
+        R = np.asarray(R, dtype=np.float64)
+        self.R = R
+        self._r = tuple(float(v) for v in R.ravel())  # r00 (, r01, r10, r11)
+        # State mean and covariance as floats: x = [x0, x1], P = [[p00, p01], [p10, p11]].
+        self.x0 = self.x1 = 0.0
+        self.p00, self.p01, self.p10, self.p11 = 1.0, 0.0, 0.0, 1.0
         self.accel_var = accel_var
         self.gate2 = gate * gate
         self.max_rejects = max_rejects
@@ -80,78 +88,144 @@ class _Channel:
     def initialised(self) -> bool:
         return self.t_ns is not None
 
-    def _init(self, t_ns: int, z: np.ndarray, P0: np.ndarray) -> None:
-        kf = self.kf
-        x = np.zeros((2, 1))
-        x[: z.shape[0], 0] = z[:, 0]
-        kf.x = x
-        kf.P = P0.copy()
+    def _init(self, t_ns: int, z0: float, z1: float | None, P0) -> None:
+        self.x0 = z0
+        self.x1 = 0.0 if z1 is None else z1
+        self.p00, self.p01, self.p10, self.p11 = P0
         self.t_ns = t_ns
         self.last_accept_ns = t_ns
         self.consecutive_rejects = 0
 
-    def step(self, t_ns: int, z: np.ndarray, P0: np.ndarray, wrap: bool = False) -> FixOutcome:
-        """Predict to ``t_ns``, gate, update. ``z`` shape (dim_z, 1). ``wrap``: z[0] is an angle."""
-        if not np.all(np.isfinite(z)):
+    def step(self, t_ns: int, z0: float, z1: float | None, P0, wrap: bool = False) -> FixOutcome:
+        """Predict to ``t_ns``, gate, update. ``z1`` None for a 1-D measurement (H = [1 0]);
+        ``P0`` the initial covariance (p00, p01, p10, p11); ``wrap``: z0 is an angle."""
+        if not (math.isfinite(z0) and (z1 is None or math.isfinite(z1))):
             return FixOutcome.IGNORED
         if self.t_ns is None:
-            self._init(t_ns, z, P0)
+            self._init(t_ns, z0, z1, P0)
             return FixOutcome.ACCEPTED
         if t_ns < self.t_ns:
             return FixOutcome.IGNORED
-        kf = self.kf
         dt = (t_ns - self.t_ns) * _NS
         if dt > 0.0:
-            F, Q = _cv_matrices(dt, self.accel_var)
-            kf.predict(F=F, Q=Q)
+            self._predict(dt)
             self.t_ns = t_ns
         if wrap:  # put the measured angle on the same branch as the estimate
-            z = z.copy()
-            z[0, 0] = kf.x[0, 0] + math.remainder(z[0, 0] - kf.x[0, 0], 2.0 * math.pi)
-        d2 = self._mahalanobis2(z)
+            z0 = self.x0 + math.remainder(z0 - self.x0, 2.0 * math.pi)
+        d2 = self._mahalanobis2(z0, z1)
         if not math.isfinite(d2) or d2 > self.gate2:
             self.rejected += 1
             self.consecutive_rejects += 1
             self.last_reject_ns = t_ns
             if self.consecutive_rejects >= self.max_rejects or not math.isfinite(d2):
-                self._init(t_ns, z, P0)
+                self._init(t_ns, z0, z1, P0)
                 self.resets += 1
                 self.last_reset_ns = t_ns
                 return FixOutcome.RESET
             return FixOutcome.REJECTED
-        kf.update(z)
+        if z1 is None:
+            self._update1(z0)
+        else:
+            self._update2(z0, z1)
         self.consecutive_rejects = 0
         self.last_accept_ns = t_ns
         return FixOutcome.ACCEPTED
 
-    def _mahalanobis2(self, z: np.ndarray) -> float:
-        """Squared Mahalanobis distance of the innovation, written out for H = I (2-D) or
-        H = [1 0] (1-D): this runs on every sample, and numpy's generic solve costs ~10x more."""
-        x, P, R = self.kf.x, self.kf.P, self.kf.R
-        y0 = z[0, 0] - x[0, 0]
-        s00 = P[0, 0] + R[0, 0]
-        if z.shape[0] == 1:
+    def _predict(self, dt: float) -> None:
+        # x = F x, P = F P F' + Q with F = [[1, dt], [0, 1]].
+        p00, p01, p10, p11 = self.p00, self.p01, self.p10, self.p11
+        self.x0 = self.x0 + dt * self.x1
+        a = self.accel_var
+        dt2 = dt * dt
+        f00 = p00 + dt * p10  # F P
+        f01 = p01 + dt * p11
+        q01 = a * (dt2 * dt / 2.0)
+        self.p00 = (f00 + dt * f01) + a * (dt2 * dt2 / 4.0)
+        self.p01 = f01 + q01
+        self.p10 = (p10 + dt * p11) + q01
+        self.p11 = p11 + a * dt2
+
+    def _update1(self, z0: float) -> None:
+        # H = [1 0]: S = p00 + r, K = P H' / S, Joseph form with I - K H = [[1-k0, 0], [-k1, 1]].
+        p00, p01, p10, p11 = self.p00, self.p01, self.p10, self.p11
+        r = self._r[0]
+        y = z0 - self.x0
+        si = 1.0 / (p00 + r)
+        k0 = p00 * si
+        k1 = p10 * si
+        self.x0 = self.x0 + k0 * y
+        self.x1 = self.x1 + k1 * y
+        a00 = 1.0 - k0
+        a10 = -k1
+        # A P, then (A P) A' + K r K'.
+        b00 = a00 * p00
+        b01 = a00 * p01
+        b10 = a10 * p00 + p10
+        b11 = a10 * p01 + p11
+        self.p00 = b00 * a00 + k0 * r * k0
+        self.p01 = (b00 * a10 + b01) + k0 * r * k1
+        self.p10 = b10 * a00 + k1 * r * k0
+        self.p11 = (b10 * a10 + b11) + k1 * r * k1
+
+    def _update2(self, z0: float, z1: float) -> None:
+        # H = I: S = P + R, K = P S^-1, Joseph form with A = I - K.
+        p00, p01, p10, p11 = self.p00, self.p01, self.p10, self.p11
+        r00, r01, r10, r11 = self._r
+        y0 = z0 - self.x0
+        y1 = z1 - self.x1
+        s00, s01, s10, s11 = p00 + r00, p01 + r01, p10 + r10, p11 + r11
+        det = s00 * s11 - s01 * s10
+        i00, i01, i10, i11 = s11 / det, -s01 / det, -s10 / det, s00 / det
+        k00 = p00 * i00 + p01 * i10
+        k01 = p00 * i01 + p01 * i11
+        k10 = p10 * i00 + p11 * i10
+        k11 = p10 * i01 + p11 * i11
+        self.x0 = self.x0 + (k00 * y0 + k01 * y1)
+        self.x1 = self.x1 + (k10 * y0 + k11 * y1)
+        a00, a01, a10, a11 = 1.0 - k00, -k01, -k10, 1.0 - k11
+        b00 = a00 * p00 + a01 * p10  # A P
+        b01 = a00 * p01 + a01 * p11
+        b10 = a10 * p00 + a11 * p10
+        b11 = a10 * p01 + a11 * p11
+        c00 = k00 * r00 + k01 * r10  # K R
+        c01 = k00 * r01 + k01 * r11
+        c10 = k10 * r00 + k11 * r10
+        c11 = k10 * r01 + k11 * r11
+        self.p00 = (b00 * a00 + b01 * a01) + (c00 * k00 + c01 * k01)
+        self.p01 = (b00 * a10 + b01 * a11) + (c00 * k10 + c01 * k11)
+        self.p10 = (b10 * a00 + b11 * a01) + (c10 * k00 + c11 * k01)
+        self.p11 = (b10 * a10 + b11 * a11) + (c10 * k10 + c11 * k11)
+
+    def _mahalanobis2(self, z0: float, z1: float | None) -> float:
+        """Squared Mahalanobis distance of the innovation (S = P + R)."""
+        r = self._r
+        y0 = z0 - self.x0
+        s00 = self.p00 + r[0]
+        if z1 is None:
             return y0 * y0 / s00 if s00 > 0.0 else math.inf
-        y1 = z[1, 0] - x[1, 0]
-        s01 = P[0, 1] + R[0, 1]
-        s11 = P[1, 1] + R[1, 1]
+        y1 = z1 - self.x1
+        s01 = self.p01 + r[1]
+        s11 = self.p11 + r[3]
         det = s00 * s11 - s01 * s01
         if not det > 0.0:
             return math.inf
-        return float((y0 * y0 * s11 - 2.0 * y0 * y1 * s01 + y1 * y1 * s00) / det)
+        return (y0 * y0 * s11 - 2.0 * y0 * y1 * s01 + y1 * y1 * s00) / det
 
     def at(self, t_ns: int) -> tuple[float, float, float]:
         """(value, rate, variance of value) propagated to ``t_ns`` without changing the filter."""
-        kf = self.kf
-        x0, x1 = float(kf.x[0, 0]), float(kf.x[1, 0])
-        P = kf.P
+        x0, x1 = self.x0, self.x1
         dt = max(0.0, (t_ns - self.t_ns) * _NS) if self.t_ns is not None else 0.0
         if dt == 0.0:
-            return x0, x1, float(P[0, 0])
+            return x0, x1, self.p00
         # P00 of F P F' + Q, written out: a cycle must not allocate matrices it does not need.
         dt2 = dt * dt
-        p00 = P[0, 0] + dt * (P[0, 1] + P[1, 0]) + dt2 * P[1, 1] + self.accel_var * dt2 * dt2 / 4.0
-        return x0 + dt * x1, x1, float(p00)
+        p00 = (
+            self.p00
+            + dt * (self.p01 + self.p10)
+            + dt2 * self.p11
+            + self.accel_var * dt2 * dt2 / 4.0
+        )
+        return x0 + dt * x1, x1, p00
 
 
 class Fusion:
@@ -179,10 +253,8 @@ class Fusion:
             cfg.gate_sigma,
             cfg.max_rejects,
         )
-        self._P0_lat = np.diag([rp, rv])
-        self._P0_hdg = np.diag([rh, _INIT_RATE_SD_RADPS**2])
-        self._z2 = np.zeros((2, 1))
-        self._z1 = np.zeros((1, 1))
+        self._P0_lat = (rp, 0.0, 0.0, rv)  # initial covariances (p00, p01, p10, p11)
+        self._P0_hdg = (rh, 0.0, 0.0, _INIT_RATE_SD_RADPS**2)
         self._source_t: list[int | None] = [None, None, None]
         self.along_m = math.nan
         self.along_rate_mps = 0.0
@@ -232,10 +304,8 @@ class Fusion:
         """One GLOBAL_POSITION_INT. Velocities north/east in m/s; heading true, rad, or None."""
         along, cte = self.runway.to_runway(lat_deg, lon_deg)
         s, c = self._sin, self._cos
-        z = self._z2
-        z[0, 0] = cte
-        z[1, 0] = s * vn_mps - c * ve_mps  # d(cte)/dt: cte = -c*e + s*n
-        out = self._lat.step(t_ns, z, self._P0_lat)
+        # d(cte)/dt: cte = -c*e + s*n
+        out = self._lat.step(t_ns, float(cte), s * vn_mps - c * ve_mps, self._P0_lat)
         self.last_outcome = out
         if out is not FixOutcome.IGNORED:
             self._rx_ns = t_ns
@@ -254,9 +324,8 @@ class Fusion:
             t = self._source_t[better]
             if t is not None and t_ns - t < _HEADING_SOURCE_TIMEOUT_NS:
                 return FixOutcome.IGNORED
-        z = self._z1
-        z[0, 0] = float(self.runway.heading_error(heading_rad))
-        out = self._hdg.step(t_ns, z, self._P0_hdg, wrap=True)
+        he = float(self.runway.heading_error(heading_rad))
+        out = self._hdg.step(t_ns, he, None, self._P0_hdg, wrap=True)
         if out is not FixOutcome.IGNORED:
             self._source_t[source.value] = t_ns
         return out
