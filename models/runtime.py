@@ -18,6 +18,8 @@ from models.windowing import Normalizer
 
 # DeepAR: keep B * n_samples rows per forward under this many (memory and cache friendliness).
 MAX_SAMPLE_ROWS = 1 << 18
+# largest |optimised - eager| accepted when the traced module is built (normalised units)
+TRACE_TOL = 1e-5
 
 
 class TorchForecaster:
@@ -67,6 +69,16 @@ class TorchForecaster:
             "static_cat": torch.zeros(1, c, dtype=torch.int64),
             "static_real": torch.zeros(1, s),
         }
+        # numpy views sharing the tensors' memory: the hot path normalises in numpy (about 1 us
+        # an op where a torch op costs 3 to 5 us) and the tensors see the result for free
+        self._np_y = self._one["y_past"].numpy()[0]
+        self._np_past = self._one["past_real"].numpy()[0]
+        self._np_cat = self._one["static_cat"].numpy()[0]
+        self._np_sreal = self._one["static_real"].numpy()[0]
+        self._y_mean32, self._y_std32 = np.float32(self._y_mean), np.float32(self._y_std)
+        self._past_mean_np, self._past_std_np = self._past_mean.numpy(), self._past_std.numpy()
+        self._static_mean_np = self._static_mean.numpy()
+        self._static_std_np = self._static_std.numpy()
         self._ctx_key: bytes | None = None
         self._ctx: torch.Tensor | None = None
         self.optimised = None
@@ -98,6 +110,12 @@ class TorchForecaster:
         return tuple(inputs[name] for name in self._names)
 
     def _trace(self):
+        """Trace and freeze the module; the result is checked against eager mode once.
+
+        ``check_trace`` (torch's own check) re-traces every method and compares graphs: about
+        90 % of a ~2 s load. One comparison of outputs on the example inputs is the check that
+        matters (optimised == eager within ``TRACE_TOL``) and costs milliseconds.
+        """
         from models.layers import dummy_inputs
 
         descs = self.module.describe_inputs()
@@ -117,9 +135,15 @@ class TorchForecaster:
                         "static_contexts": (example[2], example[3]),
                         "temporal": (example[0], example[1], ctx),
                     },
+                    check_trace=False,
                 )
-                return torch.jit.freeze(traced, preserved_attrs=["static_contexts", "temporal"])
-            return torch.jit.freeze(torch.jit.trace(self.module, example))
+                frozen = torch.jit.freeze(traced, preserved_attrs=["static_contexts", "temporal"])
+            else:
+                frozen = torch.jit.freeze(torch.jit.trace(self.module, example, check_trace=False))
+            err = float((frozen(*example) - self.module(*example)).abs().max())
+            if not err <= TRACE_TOL:  # not an ArtifactError: a program bug, not a bad file
+                raise RuntimeError(f"optimised {self.kind} differs from eager by {err:.3g}")
+        return frozen
 
     # -- outputs ------------------------------------------------------------------------
     def _denormalise(self, out: torch.Tensor) -> np.ndarray:
@@ -156,31 +180,36 @@ class TorchForecaster:
     def predict(self, window: Window) -> np.ndarray:
         """(h, Q) quantiles in target units for one raw window (the live hot path)."""
         one = self._one
+        y, past = self._np_y, self._np_past
+        np.copyto(y, window.y_past, casting="same_kind")
+        np.subtract(y, self._y_mean32, out=y)
+        np.divide(y, self._y_std32, out=y)
+        np.copyto(past, window.past_real, casting="same_kind")
+        np.subtract(past, self._past_mean_np, out=past)
+        np.divide(past, self._past_std_np, out=past)
+        cat, real = window.static_cat, window.static_real
         with torch.inference_mode():
-            one["y_past"][0].copy_(torch.from_numpy(np.asarray(window.y_past, np.float32)))
-            one["y_past"].sub_(self._y_mean).div_(self._y_std)
-            one["past_real"][0].copy_(torch.from_numpy(np.asarray(window.past_real, np.float32)))
-            one["past_real"].sub_(self._past_mean).div_(self._past_std)
-            cat = np.asarray(window.static_cat, np.int64)
-            real = np.asarray(window.static_real, np.float32)
             if self._split and self.optimised is not None:
-                key = cat.tobytes() + real.tobytes()
+                key = np.asarray(cat).tobytes() + np.asarray(real).tobytes()
                 if key != self._ctx_key:  # static covariates are fixed within an episode
-                    one["static_cat"][0].copy_(torch.from_numpy(cat))
-                    one["static_real"][0].copy_(torch.from_numpy(real))
-                    one["static_real"].sub_(self._static_mean).div_(self._static_std)
+                    self._set_static(cat, real)
                     self._ctx = self.optimised.static_contexts(
                         one["static_cat"], one["static_real"]
                     )
                     self._ctx_key = key
                 out = self.optimised.temporal(one["y_past"], one["past_real"], self._ctx)
             else:
-                one["static_cat"][0].copy_(torch.from_numpy(cat))
-                one["static_real"][0].copy_(torch.from_numpy(real))
-                one["static_real"].sub_(self._static_mean).div_(self._static_std)
+                self._set_static(cat, real)
                 fn = self.optimised if self.optimised is not None else self.module
                 out = fn(*self._args(one))
-            return self._denormalise(out[0])
+        return out.numpy()[0] * self._y_std32 + self._y_mean32
+
+    def _set_static(self, cat, real) -> None:
+        np.copyto(self._np_cat, cat, casting="unsafe")
+        sreal = self._np_sreal
+        np.copyto(sreal, real, casting="same_kind")
+        np.subtract(sreal, self._static_mean_np, out=sreal)
+        np.divide(sreal, self._static_std_np, out=sreal)
 
     def clear_cache(self) -> None:
         """Forget the cached static contexts (the next predict recomputes them)."""
