@@ -7,18 +7,33 @@ bytes come back as BAD_DATA messages and parsing resynchronises on the next pack
 Timestamps are not covered by the packet CRC, so a flipped timestamp byte yields a valid packet
 at a wrong time, and recorders' wall clocks step: ``replay.stamps.sanitize`` keeps the time the
 core sees monotonic (damaged stamps dropped and counted, clock steps absorbed).
+
+Speed: while the file is clean (each record an 8-byte stamp plus one whole, unsigned MAVLink 2
+packet that pymavlink's ``decode`` accepts), records are cut out directly and handed to that
+same ``decode``, skipping mavutil's byte-at-a-time receive loop. That is exactly what the
+reader does on such records, so the messages and stamps are identical. At the first record
+that is anything else (bad magic, flags, CRC, length, a MAVLink 1 packet, a cut-off end) the
+rest of the file goes through ``mavlink_connection`` as before, positioned at that record with
+the reader state a clean prefix leaves (see ``_resume``), so corrupt files are handled byte for
+byte as pymavlink handles them.
 """
 
 from __future__ import annotations
 
+import struct
 from collections.abc import Iterator
 from pathlib import Path
 
-from mavlink_io._mav import BAD_DATA_ID, DIALECT, mavutil, new_codec
+from mavlink_io._mav import BAD_DATA_ID, DIALECT, mavlink, mavutil, new_codec
 from mavlink_io.decode import Decoder
 from mavlink_io.samples import Sample
 from replay.sources import SourceStats, _Counter
 from replay.stamps import sanitize
+
+_STAMP = struct.Struct(">Q")
+_V2 = mavlink.PROTOCOL_MARKER_V2
+_V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header + CRC, unsigned
+_MIN_RECORD = 8 + _V2_OVERHEAD
 
 
 class TlogSource:
@@ -29,7 +44,10 @@ class TlogSource:
     def __init__(self, path: Path, decoder: Decoder) -> None:
         self.path = Path(path)
         self._c = _Counter(self.path, self.kind, decoder)
-        self._f = None
+        self._f = None  # the pymavlink reader's file, once the clean prefix has ended
+        self._pos = 0  # bytes of the clean prefix consumed
+        self._size = 0
+        self._last = None  # last message of the clean prefix
 
     @staticmethod
     def sniff(head: bytes, path: Path) -> bool:
@@ -52,26 +70,80 @@ class TlogSource:
                 # pymavlink stores seconds as float; microseconds < 2**53 round-trip exactly.
                 yield round(msg._timestamp * 1e6) * 1000, msg
 
-    def samples(self) -> Iterator[Sample]:
-        c = self._c
-        decode = c.decoder.decode
+    def _clean_prefix(self, data: bytes) -> Iterator[tuple[int, object]]:
+        """(t_ns, message) of the leading clean records; ``self._pos`` ends at the first
+        record that is not one (``len(data)`` when the whole file is clean)."""
+        decode = new_codec(0, 0).decode
+        error = mavlink.MAVError
+        unpack_stamp = _STAMP.unpack_from
+        n = len(data)
+        pos = 0
+        last = None
+        try:
+            while pos + _MIN_RECORD <= n:
+                if data[pos + 8] != _V2 or data[pos + 10] != 0:  # magic, incompat_flags
+                    break
+                end = pos + _MIN_RECORD + data[pos + 9]
+                if end > n:
+                    break
+                try:
+                    msg = decode(bytearray(data[pos + 8 : end]))
+                except error:
+                    break
+                (tusec,) = unpack_stamp(data, pos)
+                t = tusec * 1.0e-6  # as mavlogfile.pre_message computes it
+                msg._timestamp = t
+                last = msg
+                pos = end
+                self._pos = pos
+                yield round(t * 1e6) * 1000, msg
+        finally:
+            self._pos = pos
+            self._last = last
+
+    def _resume(self, conn) -> None:
+        """Put a fresh mavlink_connection in the state the clean prefix left it in."""
+        if self._last is None:
+            return
+        conn.f.seek(self._pos)
+        conn.first_byte = False  # auto_mavlink_version saw the first (MAVLink 2) packet
+        conn.mav.expected_length = _V2_OVERHEAD  # as after decoding a MAVLink 2 packet
+        conn._last_message = self._last
+        conn._last_timestamp = self._last._timestamp
+
+    def _all_messages(self) -> Iterator[tuple[int | None, object]]:
+        data = self.path.read_bytes()
+        self._pos = 0
+        self._size = len(data)
+        yield from self._clean_prefix(data)
+        if self._pos == len(data):
+            return
         conn = mavutil.mavlink_connection(str(self.path), dialect=DIALECT)
         self._f = conn.f
         try:
-            for t_ns, msg in sanitize(self._messages(conn), c.stamps):
-                c.stamp(t_ns)
-                yield from decode(msg, t_ns)
+            self._resume(conn)
+            yield from self._messages(conn)
             # Bytes left in the parser at end of file: the last packet was cut off.
             if conn.mav.buf_len() > 0:
-                c.truncated += 1
+                self._c.truncated += 1
         finally:
             conn.close()
+
+    def samples(self) -> Iterator[Sample]:
+        c = self._c
+        decode = c.decoder.decode
+        stamp = c.stamp
+        for t_ns, msg in sanitize(self._all_messages(), c.stamps):
+            stamp(t_ns)
+            yield from decode(msg, t_ns)
         c.require_some()
 
     def position(self) -> int:
         """Bytes read so far (for progress bars)."""
         f = self._f
-        return 0 if f is None or f.closed else f.tell()
+        if f is None:
+            return self._pos
+        return self._size if f.closed else f.tell()
 
     def stats(self) -> SourceStats:
         return self._c.stats()
