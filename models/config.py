@@ -115,6 +115,12 @@ class TrainConfig:
       [0, y_noise_std]. Models the monitor's fused (GPS/heading) metric instead of the
       simulator's ground truth, at unknown but small noise levels.
     - ``device``: "cpu", "cuda" or "auto" (CUDA when present).
+    - ``fit_on_train_val``: refit mode (the paper's final stage): fit on the training AND
+      validation windows (pooled, then ``max_train_windows`` applies) for exactly ``epochs``
+      epochs with no early stopping (``patience`` ignored) and keep the last weights; there
+      is no held-out part left, so the caller fixes ``epochs`` (the study takes the best
+      epoch of the hp stage). The validation loss in the history is then in-sample
+      (monitoring only).
     """
 
     kind: str = "tft"
@@ -135,6 +141,7 @@ class TrainConfig:
     steps_per_epoch: int | None = None
     max_seconds: float | None = None
     y_noise_std: float = 0.0
+    fit_on_train_val: bool = False
     num_threads: int | None = None
     progress: bool = True
     extra: dict = field(default_factory=dict)

@@ -81,6 +81,13 @@ def _subsample(w: WindowArrays, limit: int | None, rng: np.random.Generator) -> 
     return w.subset(np.sort(rng.choice(len(w), size=limit, replace=False)))
 
 
+def _concat(a: WindowArrays, b: WindowArrays) -> WindowArrays:
+    """Windows of ``a`` followed by those of ``b`` (same k and h)."""
+    return WindowArrays(
+        *(np.concatenate([getattr(a, f), getattr(b, f)]) for f in a.__dataclass_fields__)
+    )
+
+
 def _mean_loss(module, data: dict[str, torch.Tensor], batch_size: int) -> float:
     module.eval()
     total, n = 0.0, len(data["y_past"])
@@ -95,7 +102,9 @@ def train(config: TrainConfig, dataset) -> TrainResult:
     """Train ``config.kind`` for ``config.target`` on ``dataset`` (``sim.dataset.Dataset``).
 
     Windows: train part for fitting, validation part for early stopping (see windowing).
-    Returns the best-validation forecaster (optimised inference path built).
+    Returns the best-validation forecaster (optimised inference path built). With
+    ``config.fit_on_train_val`` the validation windows join the training windows, training runs
+    exactly ``config.epochs`` epochs (or to ``max_seconds``) and the last weights are kept.
     """
     t_start = time.perf_counter()
     if config.num_threads:
@@ -106,10 +115,12 @@ def train(config: TrainConfig, dataset) -> TrainResult:
     schema = FeatureSchema.for_target(config.target)
     k, h = config.context_length, config.horizon
     norm = Normalizer.fit(dataset, schema)
-    train_w = _subsample(
-        make_windows(dataset, schema, k, h, Part.TRAIN), config.max_train_windows, rng
-    )
-    val_w = _subsample(make_windows(dataset, schema, k, h, Part.VAL), config.max_val_windows, rng)
+    train_all = make_windows(dataset, schema, k, h, Part.TRAIN)
+    val_all = make_windows(dataset, schema, k, h, Part.VAL)
+    if config.fit_on_train_val:
+        train_all = _concat(train_all, val_all)
+    train_w = _subsample(train_all, config.max_train_windows, rng)
+    val_w = _subsample(val_all, config.max_val_windows, rng)
     if len(train_w) == 0 or len(val_w) == 0:
         raise ModelError(
             f"dataset too short for k={k}, h={h}: {len(train_w)} train / {len(val_w)} validation windows"
@@ -176,13 +187,16 @@ def train(config: TrainConfig, dataset) -> TrainResult:
         )
         if not math.isfinite(val_loss):
             raise ModelError(f"training diverged at epoch {epoch} (validation loss {val_loss})")
-        if val_loss < best[0]:
+        if config.fit_on_train_val:  # no held-out part: keep the last weights, no stopping
+            best = (val_loss, epoch, None)
+        elif val_loss < best[0]:
             best = (val_loss, epoch, copy.deepcopy(module.state_dict()))
         elif epoch - best[1] >= config.patience or out_of_time:
             break
         if out_of_time:
             break
-    module.load_state_dict(best[2])
+    if best[2] is not None:
+        module.load_state_dict(best[2])
     module = module.cpu().eval()
     fp = fingerprint(dataset)
     train_seconds = time.perf_counter() - t_start
@@ -194,6 +208,7 @@ def train(config: TrainConfig, dataset) -> TrainResult:
         "n_val_windows": len(val_w),
         "best_epoch": best[1],
         "stopped_by_time_budget": out_of_time,
+        "fit_on_train_val": config.fit_on_train_val,
         "best_val_loss": best[0],
         "train_seconds": round(train_seconds, 1),
         "history": [

@@ -74,6 +74,8 @@ class StudyConfig:
     rq3_quantile: float = 0.995
     latency_windows: int = 200
     device: str = "cpu"
+    refit: bool = False
+    eval_max_episodes: int | None = None
     source: dict = field(default_factory=dict, compare=False, hash=False)
 
     @property
@@ -188,6 +190,7 @@ def parse_config(raw: Any, source: str = "<config>") -> StudyConfig:
     known = {
         "name", "dataset", "models", "targets", "horizons", "context_multipliers", "reference",
         "repetitions", "seed", "hpsearch", "training", "rq3_quantile", "latency_windows", "device",
+        "refit", "eval_max_episodes",
     }  # fmt: skip
     unknown = sorted(set(raw) - known)
     if unknown:
@@ -281,6 +284,14 @@ def parse_config(raw: Any, source: str = "<config>") -> StudyConfig:
     device = raw.get("device", "cpu")
     if device not in ("cpu", "cuda", "auto"):
         raise StudyConfigError(f"device: expected cpu, cuda or auto, found {device!r}")
+    refit = raw.get("refit", False)
+    if not isinstance(refit, bool):
+        raise StudyConfigError(f"refit: expected true or false, found {refit!r}")
+    n_ep = raw.get("eval_max_episodes")
+    if n_ep is not None and (isinstance(n_ep, bool) or not isinstance(n_ep, int) or n_ep < 1):
+        raise StudyConfigError(
+            f"eval_max_episodes: expected an integer >= 1 or null, found {n_ep!r}"
+        )
     return StudyConfig(
         name=str(raw.get("name", Path(source).stem)),
         dataset=dataset,
@@ -296,6 +307,8 @@ def parse_config(raw: Any, source: str = "<config>") -> StudyConfig:
         rq3_quantile=q,
         latency_windows=lat,
         device=device,
+        refit=refit,
+        eval_max_episodes=n_ep,
         source=raw,
     )
 
@@ -338,10 +351,16 @@ def hp_trials(config: StudyConfig, candidates: dict[str, list[HParams]]) -> list
 
 
 def final_trials(
-    config: StudyConfig, best: dict[tuple[str, str, int, int], HParams]
+    config: StudyConfig,
+    best: dict[tuple[str, str, int, int], HParams],
+    refit_epochs: dict[tuple[str, str, int, int], int] | None = None,
 ) -> list[Trial]:
     """Stage ``final``: ``repetitions`` runs per (model, target, window) with the chosen
-    hyper-parameters; ``best`` is keyed by (model, target, h, cm) of the tuning window."""
+    hyper-parameters; ``best`` is keyed by (model, target, h, cm) of the tuning window.
+
+    With ``config.refit`` each trial's training overrides add ``fit_on_train_val=True`` and
+    ``epochs=refit_epochs[key]`` (the tuning group's best epoch; no validation is left for early
+    stopping); a group missing from ``refit_epochs`` keeps ``training.epochs``."""
     out = []
     for model in config.models:
         for target in config.targets:
@@ -350,9 +369,13 @@ def final_trials(
                     model, target, *config.reference
                 )  # fmt: skip
                 hp = best[key]
+                training = config.training
+                if config.refit:
+                    over = {"fit_on_train_val": True}
+                    if refit_epochs and key in refit_epochs:
+                        over["epochs"] = int(refit_epochs[key])
+                    training = tuple(sorted({**dict(config.training), **over}.items()))
                 for rep in range(config.repetitions):
                     seed = derive_seed(config.seed, "final", model, target, h, cm, rep)
-                    out.append(
-                        Trial("final", model, target, h, cm, -1, rep, seed, hp, config.training)
-                    )
+                    out.append(Trial("final", model, target, h, cm, -1, rep, seed, hp, training))
     return out

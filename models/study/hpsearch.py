@@ -80,3 +80,26 @@ def select_best(
                 _, ci = min(scored)
                 best[key] = cands[ci]
     return best
+
+
+def refit_epochs(
+    best: Mapping[tuple[str, str, int, int], HParams],
+    candidates: Mapping[str, list[HParams]],
+    hp_rows: Iterable[Mapping],
+) -> dict[tuple[str, str, int, int], int]:
+    """Epochs for the train+validation refit per tuning group: the median (rounded up) best
+    epoch of the chosen candidate's hp runs. Groups without such rows are left out."""
+    epochs: dict[tuple, list[int]] = {}
+    for row in hp_rows:
+        key = (row["model"], row["target"], int(row["horizon"]), int(row["context_multiplier"]))
+        cands = candidates.get(key[0], [])
+        ci = int(row["candidate"])
+        be = float(row.get("best_epoch", math.nan))
+        chosen = key in best and 0 <= ci < len(cands) and cands[ci] == best[key]
+        if chosen and not math.isnan(be) and be >= 1:
+            epochs.setdefault(key, []).append(int(be))
+    out = {}
+    for key, vals in epochs.items():
+        vals.sort()
+        out[key] = vals[len(vals) // 2]  # upper median of the runs
+    return out

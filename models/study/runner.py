@@ -7,6 +7,7 @@ Layout of a study folder ``DIR``::
     DIR/trials/<id>.json     one finished trial: fingerprint, metrics row, per-scenario counts
     DIR/hp_results.csv       stage hp rows (validation)
     DIR/best_hparams.json    chosen hyper-parameters per (model, target, tuning window)
+    DIR/refit_epochs.json    with refit: true, the fixed epochs of the train+val refit
     DIR/results.csv          stage final rows (test), one per run
     DIR/per_scenario.csv     per-scenario confusion counts of the final runs (for explain)
     DIR/tables.md            the study's tables (see tables.py), plots beside it
@@ -30,7 +31,7 @@ from typing import Any
 from models.study.backends import make_backend
 from models.study.errors import StudyError
 from models.study.grid import StudyConfig, Trial, final_trials, hp_trials
-from models.study.hpsearch import candidates_for, select_best
+from models.study.hpsearch import candidates_for, refit_epochs, select_best
 from models.study.trial import (
     MEASURED_COLUMNS,
     TrialOptions,
@@ -213,6 +214,7 @@ def run_study(
         dataset_fingerprint=dataset_fp,
         device=config.device,
         latency_windows=config.latency_windows,
+        eval_max_episodes=config.eval_max_episodes,
     )
     be = make_backend(backend, workers, address, gpus_per_task=_gpus_per_task(config, workers))
     ran = 0
@@ -235,7 +237,14 @@ def run_study(
                 indent=2,
             ),
         )  # fmt: skip
-        final = final_trials(config, best)
+        epochs = refit_epochs(best, cands, [r.row for r in hp_res]) if config.refit else None
+        if epochs is not None:
+            _atomic_write(
+                out / "refit_epochs.json",
+                json.dumps([{"group": "/".join(map(str, k)), "epochs": v}
+                            for k, v in sorted(epochs.items())], indent=2),
+            )  # fmt: skip
+        final = final_trials(config, best, epochs)
         fin_res, n = run_trials(final, out, be, dataset_arg, options, trial_fn, progress, "final")
         ran += n
     finally:

@@ -58,7 +58,7 @@ def row_columns(quantiles: Sequence[float] = QUANTILES) -> tuple[str, ...]:
     cols += [f"qrisk_{qkey(q)}" for q in quantiles]
     for q in violation_quantiles(quantiles):
         cols += [f"{m}_{qkey(q)}" for m in (*COUNTS, *RATES)]
-    cols += ["lead_time_s", "n_windows", "model_mb", "epochs_run", *MEASURED_COLUMNS]
+    cols += ["lead_time_s", "n_windows", "model_mb", "epochs_run", "best_epoch", *MEASURED_COLUMNS]
     return tuple(cols)
 
 

@@ -77,6 +77,7 @@ def synthetic_trial(trial: Trial, dataset_arg: Any, options: TrialOptions) -> Tr
         n_windows=len(w),
         model_mb=0.1 * (1 + list(_QUALITY).index(trial.model)),
         epochs_run=1,
+        best_epoch=1,
         train_s=0.0,
         latency_ms_mean=1.0 + rng.random(),
         latency_ms_p99=2.0,

@@ -5,10 +5,12 @@ criterion, plus q-Risk); stage ``final`` scores the test part (rolling windows) 
 ``models.evaluate``, then measures single-window latency, model memory and peak inference
 memory, and counts per-scenario confusion for ``explain``.
 
-Deviation from the paper, on purpose and visible: the paper refits the chosen candidate on
-training + validation; ``models.train.train`` fits on the training part with early stopping
-on validation and has no refit option yet, so every final run is fitted like the hp runs
-(with its own seed). When train() gains a refit option, ``build_train_config`` sets it. Training and evaluation are the forecasters' own library functions
+Refit: with ``refit: true`` in the study config (the paper's protocol) the final stage's
+trials carry ``fit_on_train_val=True`` and a fixed ``epochs`` (the selected candidate's median
+best epoch in the hp stage, see ``grid.final_trials``) in their ``training`` overrides, so
+``models.train.train`` fits on training + validation with no early stopping; their
+``val_loss`` is then in-sample. With ``refit: false`` every final run is fitted like the hp
+runs (train part, early stopping on validation), with its own seed. Training and evaluation are the forecasters' own library functions
 (``models.train.train``, ``models.evaluate.evaluate``): the study adds no metric of its own
 except the per-scenario breakdown, computed with the same rule (max over the horizon of the
 q-quantile >= 0 against max of the actual metric >= 0).
@@ -64,6 +66,9 @@ class TrialOptions:
     device: str = "cpu"
     latency_windows: int = 200
     quantiles: tuple[float, ...] = QUANTILES
+    # Score only the first N test (final) / validation (hp q-Risk) episodes; None: all.
+    # For CPU budgets (DeepAR's sampled forecasts dominate); the same episodes for every model.
+    eval_max_episodes: int | None = None
 
 
 @dataclass(frozen=True)
@@ -241,8 +246,7 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
     dataset = load_shared_dataset(dataset_arg, options.dataset_fingerprint)
     config = build_train_config(trial, options.device)
     final = trial.stage == "final"
-    # models.train fits on the train part with early stopping on validation; it has no
-    # train+validation refit yet, so the final stage uses the same fit (see the module notes).
+    # Final trials of a refit study carry fit_on_train_val + a fixed epoch count (see grid).
     result = train(config, dataset)
     forecaster = result.forecaster
     spec = forecaster.spec
@@ -253,6 +257,7 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
     # Selection criterion: the model's own loss on the validation part at its best epoch.
     row["val_loss"] = _finite(min(e.val_loss for e in result.history))
     row["epochs_run"] = len(result.history)
+    row["best_epoch"] = int(result.best_epoch)
     row["train_s"] = float(result.train_seconds)
     row["device"] = device_of(forecaster)
     row["model_mb"] = model_memory_mb(forecaster)
@@ -261,7 +266,8 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
     if final:
         _reseed(forecaster)
         recorder = _Recording(forecaster)
-        report = evaluate(recorder, dataset, seed=trial.seed).to_dict()
+        n_ep = options.eval_max_episodes
+        report = evaluate(recorder, dataset, seed=trial.seed, max_episodes=n_ep).to_dict()
         for q in options.quantiles:
             row[f"qrisk_{qkey(q)}"] = _finite(report["q_risk"].get(qkey(q)))
         for q in violation_quantiles(options.quantiles):
@@ -269,7 +275,7 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
             for m in ("tp", "fp", "fn", "precision", "recall", "f3"):
                 row[f"{m}_{qkey(q)}"] = _finite(v.get(m))
         row["lead_time_s"] = _finite(report.get("lead_time_s"))
-        windows = make_windows(dataset, spec.schema, k, h, Part.TEST)
+        windows = _first_episodes(make_windows(dataset, spec.schema, k, h, Part.TEST), n_ep)
         row["n_windows"] = len(windows)
         # The very predictions evaluate scored (recorded, not recomputed: DeepAR's sampling is
         # the costly part), so per-scenario counts sum to the report's totals.
@@ -282,6 +288,7 @@ def _execute(trial: Trial, dataset_arg: Any, options: TrialOptions) -> TrialResu
     else:
         # Validation part: q-Risk with the study's metric, so hp_results.csv shows accuracy too.
         windows = make_windows(dataset, spec.schema, k, h, Part.VAL)
+        windows = _first_episodes(windows, options.eval_max_episodes)
         row["n_windows"] = len(windows)
         _reseed(forecaster)
         pred = _predict_all(forecaster, windows)
@@ -319,6 +326,14 @@ class _Recording:
         if self._last is None or not np.array_equal(self._last[0], windows.y_past):
             raise StudyError("evaluate did not forecast the test windows in windowing order")
         return self._last[1]
+
+
+def _first_episodes(windows, n: int | None):
+    """The windows of the first ``n`` episodes (in id order), as ``models.evaluate`` keeps."""
+    if n is None:
+        return windows
+    keep = np.unique(windows.episode)[:n]
+    return windows.subset(np.flatnonzero(np.isin(windows.episode, keep)))
 
 
 def _reseed(forecaster) -> None:

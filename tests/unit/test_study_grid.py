@@ -44,7 +44,7 @@ def test_paper_config_is_the_full_protocol():
     assert c.windows == ((3, 1), (3, 3), (3, 9), (12, 1), (12, 3), (12, 9))
 
 
-@pytest.mark.parametrize("name", ["study_smoke.yaml", "study_mid.yaml"])
+@pytest.mark.parametrize("name", ["study_smoke.yaml", "study_mid.yaml", "study_mid_session.yaml"])
 def test_shipped_configs_build_valid_train_configs(name):
     c = load_config(CONFIGS / name)
     cands = candidates_for(c)
