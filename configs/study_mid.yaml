@@ -16,6 +16,7 @@ context_multipliers: [1, 3, 9]
 reference: {h: 3, cm: 3}
 repetitions: 5
 seed: 7
+refit: true  # final stage fits train+val for the hp stage's median best epoch
 device: auto
 training:
   preset: small

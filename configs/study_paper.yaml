@@ -17,6 +17,7 @@ context_multipliers: [1, 3, 9]
 reference: {h: 3, cm: 3}
 repetitions: 30
 seed: 2024
+refit: true  # final stage fits train+val for the hp stage's median best epoch
 device: auto
 training:
   preset: paper        # sizes not searched below come from the paper preset (e.g. DeepAR 3 layers)
