@@ -3,7 +3,7 @@
     python -m bench.replay --json
 
 Prints one JSON object: ``wall_s`` (replay of the file: parse + decode + core + forecasts,
-best of ``--repeat``), ``realtime_factor`` (log seconds per wall second), the same on CPU time
+best of ``--repeat``; model loading is excluded and reported as ``model_load_s``), ``realtime_factor`` (log seconds per wall second), the same on CPU time
 (``cpu_s``, ``realtime_factor_cpu``) with the load average, the log's size, how
 many samples/cycles/forecasts ran, the split of the time (parse+decode alone), and which
 forecasters were used per requirement (``model_sources``: the shipped TFT default when
@@ -62,7 +62,9 @@ def main(argv=None) -> int:
     from replay.synth import VIOLATING, synth_packets, write_tlog
 
     cfg = default_config()
+    t_load = time.perf_counter()
     forecasters, sources = _forecasters(args.model)
+    model_load_s = time.perf_counter() - t_load
     with tempfile.TemporaryDirectory() as d:
         log = Path(d) / "bench.tlog"
         scenario, seed, index = VIOLATING
@@ -119,6 +121,9 @@ def main(argv=None) -> int:
         "cycles": len(run.cycles),
         "forecasts": sum(len(c.forecasts) for c in run.cycles),
         "wall_s": wall,
+        # Loading the forecasters happens once, before any replay: not in wall_s, reported here.
+        "wall_s_includes_model_load": False,
+        "model_load_s": model_load_s,
         "realtime_factor": run.log_duration_s / wall,
         # CPU time of this process: what the replay costs on an otherwise idle core (the
         # shared machine's wall time includes waiting for other users' work).

@@ -36,6 +36,22 @@ _V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header + CRC, unsigned
 _MIN_RECORD = 8 + _V2_OVERHEAD
 
 
+def _fast_types() -> dict[int, tuple]:
+    """msg id -> what ``MAVLink.decode`` looks up per message, for the types without array
+    fields (the telemetry we read); other ids go through ``decode`` itself."""
+    out = {}
+    for mid, cls in mavlink.mavlink_map.items():
+        if sum(cls.lengths) != len(cls.lengths):
+            continue
+        has_str = "s" in cls.unpacker.format
+        out[mid] = (cls, bytes((cls.crc_extra,)), cls.unpacker.unpack, cls.unpacker.size)
+        out[mid] += (tuple(cls.orders), has_str)
+    return out
+
+
+_FAST = _fast_types() if not mavlink.MAVLINK_IGNORE_CRC else {}
+
+
 class TlogSource:
     """A .tlog file. Recognised by extension, or by a valid packet after the first timestamp."""
 
@@ -72,31 +88,69 @@ class TlogSource:
 
     def _clean_prefix(self, data: bytes) -> Iterator[tuple[int, object]]:
         """(t_ns, message) of the leading clean records; ``self._pos`` ends at the first
-        record that is not one (``len(data)`` when the whole file is clean)."""
+        record that is not one (``len(data)`` when the whole file is clean).
+
+        Types without array fields are decoded here by the steps of ``MAVLink.decode`` for an
+        unsigned MAVLink 2 packet (CRC with crc_extra, zero-padded payload, field order,
+        NUL-stripped strings, the same message class and private fields); others by
+        ``decode`` itself."""
         decode = new_codec(0, 0).decode
         error = mavlink.MAVError
+        header = mavlink.MAVLink_header
+        x25crc = mavlink.x25crc
+        fast = _FAST
         unpack_stamp = _STAMP.unpack_from
         n = len(data)
         pos = 0
         last = None
         try:
             while pos + _MIN_RECORD <= n:
-                if data[pos + 8] != _V2 or data[pos + 10] != 0:  # magic, incompat_flags
+                p = pos + 8
+                if data[p] != _V2 or data[p + 2] != 0:  # magic, incompat_flags
                     break
-                end = pos + _MIN_RECORD + data[pos + 9]
+                mlen = data[p + 1]
+                end = p + _V2_OVERHEAD + mlen
                 if end > n:
                     break
-                try:
-                    msg = decode(bytearray(data[pos + 8 : end]))
-                except error:
-                    break
+                mid = data[p + 7] | (data[p + 8] << 8) | (data[p + 9] << 16)
+                info = fast.get(mid)
+                if info is None:
+                    try:
+                        msg = decode(bytearray(data[p:end]))
+                    except error:
+                        break
+                else:
+                    cls, extra, unpack, csize, order, has_str = info
+                    crc = data[end - 2] | (data[end - 1] << 8)
+                    if x25crc(data[p + 1 : end - 2] + extra).crc != crc:
+                        break  # pymavlink's reader reports it as BAD_DATA
+                    payload = data[p + 10 : end - 2]
+                    if mlen < csize:
+                        payload += bytes(csize - mlen)
+                    elif mlen > csize:
+                        payload = payload[:csize]
+                    t = unpack(payload)
+                    fields = [t[i] for i in order]
+                    if has_str:
+                        for i, v in enumerate(fields):
+                            if isinstance(v, bytes):
+                                fields[i] = v.rstrip(b"\x00")
+                    msg = cls(*fields)
+                    msgbuf = bytearray(data[p:end])
+                    msg._signed = False
+                    msg._msgbuf = msgbuf
+                    msg._payload = msgbuf[6:-2]  # sic: decode() slices from 6
+                    msg._crc = crc
+                    msg._header = header(
+                        mid, 0, data[p + 3], mlen, data[p + 4], data[p + 5], data[p + 6]
+                    )
                 (tusec,) = unpack_stamp(data, pos)
-                t = tusec * 1.0e-6  # as mavlogfile.pre_message computes it
-                msg._timestamp = t
+                ts = tusec * 1.0e-6  # as mavlogfile.pre_message computes it
+                msg._timestamp = ts
                 last = msg
                 pos = end
                 self._pos = pos
-                yield round(t * 1e6) * 1000, msg
+                yield round(ts * 1e6) * 1000, msg
         finally:
             self._pos = pos
             self._last = last
