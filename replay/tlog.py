@@ -36,6 +36,29 @@ _V2_OVERHEAD = mavlink.HEADER_LEN_V2 + 2  # header + CRC, unsigned
 _MIN_RECORD = 8 + _V2_OVERHEAD
 
 
+class _Fields:
+    """What the Decoder reads of a pymavlink message, without its constructor: the fields
+    as attributes (the same values: the constructors of types without char fields only
+    assign them), the header getters and the type name. Used for those types only."""
+
+    def __init__(self, fields: dict, header, msgname: str) -> None:
+        self.__dict__.update(fields)
+        self._header = header
+        self._type = msgname
+
+    def get_msgId(self) -> int:
+        return self._header.msgId
+
+    def get_srcSystem(self) -> int:
+        return self._header.srcSystem
+
+    def get_srcComponent(self) -> int:
+        return self._header.srcComponent
+
+    def get_type(self) -> str:
+        return self._type
+
+
 def _fast_types() -> dict[int, tuple]:
     """msg id -> what ``MAVLink.decode`` looks up per message, for the types without array
     fields (the telemetry we read); other ids go through ``decode`` itself."""
@@ -45,11 +68,11 @@ def _fast_types() -> dict[int, tuple]:
             continue
         has_str = "s" in cls.unpacker.format
         out[mid] = (cls, bytes((cls.crc_extra,)), cls.unpacker.unpack, cls.unpacker.size)
-        out[mid] += (tuple(cls.orders), has_str)
+        out[mid] += (tuple(cls.orders), has_str, tuple(cls.fieldnames), cls.msgname)
     return out
 
 
-_FAST = _fast_types() if not mavlink.MAVLINK_IGNORE_CRC else {}
+_FAST = _fast_types() if not mavlink.MAVLINK_IGNORE_CRC and mavlink.mcrf4xx is not None else {}
 
 
 class TlogSource:
@@ -97,7 +120,7 @@ class TlogSource:
         decode = new_codec(0, 0).decode
         error = mavlink.MAVError
         header = mavlink.MAVLink_header
-        x25crc = mavlink.x25crc
+        crc16 = mavlink.mcrf4xx  # fastcrc's CRC-16/MCRF4XX, what x25crc calls
         fast = _FAST
         unpack_stamp = _STAMP.unpack_from
         n = len(data)
@@ -120,9 +143,9 @@ class TlogSource:
                     except error:
                         break
                 else:
-                    cls, extra, unpack, csize, order, has_str = info
+                    cls, extra, unpack, csize, order, has_str, names, msgname = info
                     crc = data[end - 2] | (data[end - 1] << 8)
-                    if x25crc(data[p + 1 : end - 2] + extra).crc != crc:
+                    if crc16(data[p + 1 : end - 2] + extra, 0xFFFF) != crc:
                         break  # pymavlink's reader reports it as BAD_DATA
                     payload = data[p + 10 : end - 2]
                     if mlen < csize:
@@ -131,19 +154,20 @@ class TlogSource:
                         payload = payload[:csize]
                     t = unpack(payload)
                     fields = [t[i] for i in order]
+                    hdr = header(mid, 0, data[p + 3], mlen, data[p + 4], data[p + 5], data[p + 6])
                     if has_str:
                         for i, v in enumerate(fields):
                             if isinstance(v, bytes):
                                 fields[i] = v.rstrip(b"\x00")
-                    msg = cls(*fields)
-                    msgbuf = bytearray(data[p:end])
-                    msg._signed = False
-                    msg._msgbuf = msgbuf
-                    msg._payload = msgbuf[6:-2]  # sic: decode() slices from 6
-                    msg._crc = crc
-                    msg._header = header(
-                        mid, 0, data[p + 3], mlen, data[p + 4], data[p + 5], data[p + 6]
-                    )
+                        msg = cls(*fields)
+                        msgbuf = bytearray(data[p:end])
+                        msg._signed = False
+                        msg._msgbuf = msgbuf
+                        msg._payload = msgbuf[6:-2]  # sic: decode() slices from 6
+                        msg._crc = crc
+                        msg._header = hdr
+                    else:
+                        msg = _Fields(dict(zip(names, fields, strict=True)), hdr, msgname)
                 (tusec,) = unpack_stamp(data, pos)
                 ts = tusec * 1.0e-6  # as mavlogfile.pre_message computes it
                 msg._timestamp = ts
