@@ -346,9 +346,7 @@ def render_tables(
         f"requirements {', '.join(config.targets)}; windows (h, cm) "
         f"{', '.join(str(w) for w in config.windows)}; {config.repetitions} repetitions.",
         "",
-        "Protocol note: each final run is fitted on the training part with early stopping on "
-        "the validation part (models.train has no train+validation refit yet; the paper refits "
-        "the chosen candidate on both) and scored on the test part with rolling windows.",
+        _protocol_note(config),
         "",
     ]
     sections: list[Callable[[], list[str]]] = [
@@ -360,6 +358,26 @@ def render_tables(
     for make in sections:
         lines += make()
     return "\n".join(lines)
+
+
+def _protocol_note(config: StudyConfig) -> str:
+    if config.refit:
+        fit = (
+            "each final run is refitted on the training + validation parts (as the paper does) "
+            "for a fixed number of epochs, the chosen candidate's median best epoch in the hp "
+            "stage, keeping the last weights,"
+        )
+    else:
+        fit = (
+            "each final run is fitted on the training part with early stopping on the "
+            "validation part (refit: false; the paper refits the chosen candidate on both),"
+        )
+    subset = (
+        f" (the first {config.eval_max_episodes} test episodes only)"
+        if config.eval_max_episodes
+        else ""
+    )
+    return f"Protocol note: {fit} and scored on the test part{subset} with rolling windows."
 
 
 def write_tables(out_dir: str | Path, config: StudyConfig, plot: bool = True) -> Path:
