@@ -103,6 +103,12 @@ class MonitorCore:
         self._period_ns = int(round(1e9 / config.control.rate_hz))
         self._coast_ns = int(config.fusion.coast_s * 1e9)
         self._fixed = config.control.mode is ControlMode.FIXED_RATE
+        self._max_cte_var = config.fusion.max_cte_sd_m**2
+        # Fixed at start-up (a slot's model is accepted or refused once): not rebuilt per poll.
+        mism = tuple(s.req.label for s in self._slots if s.mismatch is not None)
+        self._mismatch_labels = mism
+        self._mismatch_detail = {HealthIssue.SCHEMA_MISMATCH: ",".join(mism)} if mism else None
+        self._all_unusable = all(s.forecaster is None for s in self._slots)
         self._dispatch = {
             PositionFix: self._on_position,
             Attitude: self._on_attitude,
@@ -161,7 +167,7 @@ class MonitorCore:
                     1, (now_ns - self._next_cycle_ns) // self._period_ns + 1
                 )
                 return self._run_cycle(now_ns, CycleTrigger.TIMER)
-        report, alerts, changed = self._health(now_ns, self.fusion.state_at(now_ns))
+        report, alerts, changed = self._health(now_ns)
         if not changed:
             return None
         return self._result(now_ns, CycleTrigger.HEALTH, (), (), (), alerts, (), report)
@@ -282,13 +288,26 @@ class MonitorCore:
             state,
         )
 
-    def _health(self, t: int, state: FusedState):
+    def _health(self, t: int, state: FusedState | None = None):
+        """Health at ``t``; ``state`` the fused state at ``t`` when the caller has it (only its
+        validity and cte variance are read, see :meth:`Fusion.validity_at`)."""
         fu = self.fusion
+        if state is None:
+            valid, cte_var = fu.validity_at(t)
+        else:
+            valid, cte_var = state.valid, state.cte_var_m2
         # A covariance blow-up while fixes keep arriving is divergence, not a dropout.
         last_fix = fu.last_fix_ns
         fresh = last_fix is not None and t - last_fix <= self._coast_ns
-        sd_exceeded = fresh and not state.cte_var_m2 <= self.config.fusion.max_cte_sd_m**2
-        mism = tuple(s.req.label for s in self._slots if s.mismatch is not None)
+        sd_exceeded = fresh and not cte_var <= self._max_cte_var
+        slots = self._slots
+        if len(slots) == 1:  # the per-slot times and counts, without generators per poll
+            s0 = slots[0]
+            last_miss, last_error, misses = s0.last_miss_ns, s0.last_error_ns, s0.deadline_misses
+        else:
+            last_miss = _latest(s.last_miss_ns for s in slots)
+            last_error = _latest(s.last_error_ns for s in slots)
+            misses = sum(s.deadline_misses for s in slots)
         h = HealthInputs(
             t_ns=t,
             start_ns=self._start_ns if self._start_ns is not None else t,
@@ -298,19 +317,18 @@ class MonitorCore:
             last_fusion_reset_ns=fu.last_reset_ns,
             last_gps_reject_ns=fu.last_reject_ns,
             fused_sd_exceeded=sd_exceeded,
-            last_deadline_miss_ns=_latest(s.last_miss_ns for s in self._slots),
-            last_forecaster_error_ns=_latest(s.last_error_ns for s in self._slots),
-            schema_mismatch=mism,
+            last_deadline_miss_ns=last_miss,
+            last_forecaster_error_ns=last_error,
+            schema_mismatch=self._mismatch_labels,
             utc_needed_unknown=self._utc_needed(),
-            all_requirements_unusable=all(s.forecaster is None for s in self._slots),
-            fused_valid=state.valid,
+            all_requirements_unusable=self._all_unusable,
+            fused_valid=valid,
             gps_rejected=fu.rejected,
             estimator_invalid=self._est_invalid,
             fusion_resets=fu.resets,
-            deadline_misses=sum(s.deadline_misses for s in self._slots),
+            deadline_misses=misses,
         )
-        detail = {HealthIssue.SCHEMA_MISMATCH: ",".join(mism)} if mism else None
-        return self.health.evaluate(h, detail)
+        return self.health.evaluate(h, self._mismatch_detail)
 
     def _result(
         self,

@@ -41,6 +41,9 @@ class HeadingSource(Enum):
     HUD = 2
 
 
+_RANK = {src: src.value for src in HeadingSource}
+
+
 class FixOutcome(Enum):
     ACCEPTED = "accepted"
     REJECTED = "rejected"  # gated out as an outlier
@@ -256,6 +259,8 @@ class Fusion:
         self._P0_lat = (rp, 0.0, 0.0, rv)  # initial covariances (p00, p01, p10, p11)
         self._P0_hdg = (rh, 0.0, 0.0, _INIT_RATE_SD_RADPS**2)
         self._source_t: list[int | None] = [None, None, None]
+        self._coast_ns = int(cfg.coast_s * 1e9)
+        self._max_cte_var = cfg.max_cte_sd_m**2
         self.along_m = math.nan
         self.along_rate_mps = 0.0
         self.speed_mps = math.nan
@@ -320,14 +325,16 @@ class Fusion:
 
     def on_heading(self, t_ns: int, heading_rad: float, source: HeadingSource) -> FixOutcome:
         """One true heading (clockwise from north, rad) from ``source``."""
-        for better in range(source.value):
-            t = self._source_t[better]
+        rank = _RANK[source]  # Enum.value is a descriptor call; this runs per sample
+        source_t = self._source_t
+        for better in range(rank):
+            t = source_t[better]
             if t is not None and t_ns - t < _HEADING_SOURCE_TIMEOUT_NS:
                 return FixOutcome.IGNORED
         he = float(self.runway.heading_error(heading_rad))
         out = self._hdg.step(t_ns, he, None, self._P0_hdg, wrap=True)
         if out is not FixOutcome.IGNORED:
-            self._source_t[source.value] = t_ns
+            source_t[rank] = t_ns
         return out
 
     def on_groundspeed(self, t_ns: int, speed_mps: float) -> None:
@@ -336,6 +343,27 @@ class Fusion:
             self.speed_mps = speed_mps
 
     # -- output ---------------------------------------------------------------------------------
+    def validity_at(self, t_ns: int) -> tuple[bool, float]:
+        """``(state.valid, state.cte_var_m2)`` of :meth:`state_at` (``t_ns``), computed the
+        same way without building the state (the core's health poll reads only these)."""
+        lat, hdg = self._lat, self._hdg
+        if not lat.initialised:
+            return False, math.inf
+        cte, _, cte_var = lat.at(t_ns)
+        he = math.remainder(hdg.at(t_ns)[0], 2.0 * math.pi) if hdg.initialised else math.nan
+        return self._valid(t_ns, cte, he, cte_var), cte_var
+
+    def _valid(self, t_ns: int, cte: float, he: float, cte_var: float) -> bool:
+        lat = self._lat
+        fresh = lat.last_accept_ns is not None and t_ns - lat.last_accept_ns <= self._coast_ns
+        return (
+            fresh
+            and self._hdg.initialised
+            and math.isfinite(cte)
+            and math.isfinite(he)
+            and cte_var <= self._max_cte_var
+        )
+
     def state_at(self, t_ns: int) -> FusedState:
         """The fused state propagated to ``t_ns`` (valid: a recent fix and a heading exist)."""
         lat, hdg = self._lat, self._hdg
@@ -358,15 +386,7 @@ class Fusion:
             he = math.remainder(he, 2.0 * math.pi)
         else:
             he, he_rate, he_var = math.nan, math.nan, math.inf
-        coast_ns = int(self.cfg.coast_s * 1e9)
-        fresh = lat.last_accept_ns is not None and t_ns - lat.last_accept_ns <= coast_ns
-        valid = (
-            fresh
-            and hdg.initialised
-            and math.isfinite(cte)
-            and math.isfinite(he)
-            and cte_var <= self.cfg.max_cte_sd_m**2
-        )
+        valid = self._valid(t_ns, cte, he, cte_var)
         along = self.along_m
         if self._fix_t_ns is not None and t_ns > self._fix_t_ns:
             along = along + self.along_rate_mps * (t_ns - self._fix_t_ns) * _NS
