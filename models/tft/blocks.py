@@ -51,6 +51,13 @@ class GRN(nn.Module):
         x = self.fc2(a)
         if self.ctx is not None and context is not None:
             x = x + self.ctx(context)
+        return self._tail(a, x)
+
+    def forward_projected(self, a: torch.Tensor, ctx_proj: torch.Tensor) -> torch.Tensor:
+        """``forward(a, c)`` given ``ctx_proj = self.ctx(c)`` (cached per episode)."""
+        return self._tail(a, self.fc2(a) + ctx_proj)
+
+    def _tail(self, a: torch.Tensor, x: torch.Tensor) -> torch.Tensor:
         x = self.fc1(F.elu(x))
         x = F.glu(self.gate(self.drop(x)), dim=-1)
         skip = a if self.skip is None else self.skip(a)
@@ -138,7 +145,8 @@ class RealVariableSelection(nn.Module):
     function of ``VariableSelection(RealEmbedding(x))``, with (V - n_const) per-variable GRNs
     and a V-wide first layer on the hot path instead of a V * d-wide one.
 
-    ``forward(x (B, T, V - n_const), const (T, n_const), context (B, 1, d)) -> (B, T, d)``.
+    ``forward(x (B, T, V - n_const), const (T, n_const), ctx_proj (B, 1, d)) -> (B, T, d)``
+    where ``ctx_proj = sel_ctx(context)``.
     """
 
     def __init__(self, n_vars: int, n_const: int, d: int, dropout: float) -> None:
@@ -154,16 +162,13 @@ class RealVariableSelection(nn.Module):
         self.sel_skip = GroupedLinear(n_vars, d, n_vars)
         self.sel_norm = nn.LayerNorm(n_vars)
 
-    def _grn_tail(self, pre: torch.Tensor, skip: torch.Tensor, g0: int, g1: int) -> torch.Tensor:
-        """The grouped GRN tail restricted to variables g0..g1-1."""
-        t = self.var_grn
-        x = torch.einsum("...gi,gio->...go", F.elu(pre), t.fc1.weight[g0:g1]) + t.fc1.bias[g0:g1]
-        x = torch.einsum("...gi,gio->...go", t.drop(x), t.gate.weight[g0:g1]) + t.gate.bias[g0:g1]
-        x = F.layer_norm(F.glu(x, -1) + skip, (self.d,))
-        return x * t.gamma[g0:g1] + t.beta[g0:g1]
+    def forward(self, x: torch.Tensor, const: torch.Tensor, ctx_proj: torch.Tensor) -> torch.Tensor:
+        """``ctx_proj`` (B, 1, d) is ``self.sel_ctx(context)``, cached per episode by the caller.
 
-    def forward(self, x: torch.Tensor, const: torch.Tensor, context: torch.Tensor) -> torch.Tensor:
-        nc = self.n_const
+        The data variables' GRNs run variables-first, (V - n_const, B T, d), so each grouped
+        layer is one ``baddbmm`` with no layout copies.
+        """
+        nc, d = self.n_const, self.d
         w_pre, w_xi = self.emb.w[0], self.emb.w[1]  # (V, d)
         b_pre, b_xi = self.emb.b[0], self.emb.b[1]
         # weights-only terms (constants once frozen)
@@ -171,22 +176,38 @@ class RealVariableSelection(nn.Module):
         c_sel = torch.einsum("vi,vio->o", b_xi, self.sel_fc2.weight) + self.sel_fc2.bias.sum(0)
         a_skip = torch.einsum("vi,vio->vo", w_xi, self.sel_skip.weight)  # (V, V)
         c_skip = torch.einsum("vi,vio->o", b_xi, self.sel_skip.weight) + self.sel_skip.bias.sum(0)
-        cx = const.unsqueeze(-1)  # (T, nc, 1)
+        cx = const.t().unsqueeze(-1)  # (nc, T, 1)
         const_out = self._grn_tail(
-            cx * w_pre[:nc] + b_pre[:nc], cx * w_xi[:nc] + b_xi[:nc], 0, nc
-        )  # (T, nc, d)
+            torch.addcmul(b_pre[:nc, None], cx, w_pre[:nc, None]),
+            torch.addcmul(b_xi[:nc, None], cx, w_xi[:nc, None]),
+            0,
+            nc,
+        )  # (nc, T, d)
         const_sel = const @ a_sel[:nc] + c_sel  # (T, d)
         const_skip = const @ a_skip[:nc] + c_skip  # (T, V)
         # data-dependent terms
-        xv = x.unsqueeze(-1)  # (B, T, V - nc, 1)
+        b, n_t = x.shape[0], x.shape[1]
+        xg = x.reshape(b * n_t, self.n_vars - nc).t().unsqueeze(-1)  # (V - nc, B T, 1)
         var_out = self._grn_tail(
-            xv * w_pre[nc:] + b_pre[nc:], xv * w_xi[nc:] + b_xi[nc:], nc, self.n_vars
-        )  # (B, T, V - nc, d)
-        s = x @ a_sel[nc:] + const_sel + self.sel_ctx(context)
+            torch.addcmul(b_pre[nc:, None], xg, w_pre[nc:, None]),
+            torch.addcmul(b_xi[nc:, None], xg, w_xi[nc:, None]),
+            nc,
+            self.n_vars,
+        )  # (V - nc, B T, d)
+        s = x @ a_sel[nc:] + const_sel + ctx_proj
         s = self.sel_gate(self.sel_drop(self.sel_fc1(F.elu(s))))
         w = torch.softmax(self.sel_norm(F.glu(s, -1) + x @ a_skip[nc:] + const_skip), -1)
-        out = (var_out * w[..., nc:].unsqueeze(-1)).sum(-2)
-        return out + (const_out * w[..., :nc].unsqueeze(-1)).sum(-2)
+        wd = w[..., nc:].reshape(b * n_t, self.n_vars - nc).t().unsqueeze(-1)  # (V - nc, B T, 1)
+        out = (var_out * wd).sum(0).view(b, n_t, d)
+        return out + (const_out.transpose(0, 1) * w[..., :nc].unsqueeze(-1)).sum(-2)
+
+    def _grn_tail(self, pre: torch.Tensor, skip: torch.Tensor, g0: int, g1: int) -> torch.Tensor:
+        """The grouped GRN tail of variables g0..g1-1, variables-first: (G, N, d) -> (G, N, d)."""
+        t = self.var_grn
+        x = torch.baddbmm(t.fc1.bias[g0:g1, None], F.elu(pre), t.fc1.weight[g0:g1])
+        x = torch.baddbmm(t.gate.bias[g0:g1, None], t.drop(x), t.gate.weight[g0:g1])
+        x = F.layer_norm(F.glu(x, -1) + skip, (self.d,))
+        return torch.addcmul(t.beta[g0:g1, None], x, t.gamma[g0:g1, None])
 
 
 class LSTMLayer(nn.Module):

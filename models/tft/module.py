@@ -83,42 +83,51 @@ class TFTModule(nn.Module):
         return _describe(self.dims)
 
     def static_contexts(self, static_cat: torch.Tensor, static_real: torch.Tensor) -> torch.Tensor:
-        """(B, C) codes, (B, S) reals -> (B, 4, d): selection, enrichment, h0, c0 contexts."""
+        """(B, C) codes, (B, S) reals -> (B, 4, d): the selection and enrichment contexts
+        already through their GRNs' context layers (``enc_vsn.sel_ctx``, ``enrich.ctx``), then
+        the LSTM's h0 and c0. Fixed within an episode: the runtime caches it."""
         pc, xc = self.static_cat_emb(static_cat)
         pr, xr = self.static_real_emb(static_real)
         static = self.static_vsn(torch.cat([pc, pr], 1), torch.cat([xc, xr], 1))  # (B, d)
         pre = self.ctx_fc2(static).view(-1, 4, self.d)
-        return self.ctx_tail(pre, static.unsqueeze(1))
+        ctx = self.ctx_tail(pre, static.unsqueeze(1))
+        # the selection and enrichment contexts enter their GRNs through one linear map each:
+        # apply it here, once per episode, instead of on every forecast
+        sel = self.enc_vsn.sel_ctx(ctx[:, 0:1])
+        enr = F.linear(ctx[:, 1:2], self.enrich.ctx.weight)
+        return torch.cat([sel, enr, ctx[:, 2:]], 1)
 
     def temporal(
         self, y_past: torch.Tensor, past_real: torch.Tensor, ctx: torch.Tensor
     ) -> torch.Tensor:
-        """(B, k) metric, (B, k, P) past reals, (B, 4, d) contexts -> (B, h, Q) quantiles."""
-        b, k, h, d = y_past.shape[0], self.k, self.h, self.d
-        c_sel, c_enr = ctx[:, 0:1], ctx[:, 1:2]
+        """(B, k) metric, (B, k, P) past reals, (B, 4, d) ``static_contexts`` -> (B, h, Q)."""
+        b, k, h, d, heads, dk = y_past.shape[0], self.k, self.h, self.d, self.heads, self.dk
         rel = self.rel_time
         enc_x = torch.cat([y_past.unsqueeze(-1), past_real], -1)  # (B, k, 1 + P)
-        enc_in = self.enc_vsn(enc_x, rel[:k].unsqueeze(-1), c_sel)  # (B, k, d)
+        enc_in = self.enc_vsn(enc_x, rel[:k].unsqueeze(-1), ctx[:, 0:1])  # (B, k, d)
         dpre, dxi = self.dec_emb(rel[k:].unsqueeze(-1))  # (h, 1, d): weights only
         dec_const = self.dec_vsn(dpre, dxi).unsqueeze(0)  # (1, h, d): weights only
-        dec_in = dec_const.expand(b, h, d)
         enc_out, hn, cn = self.encoder.run(self.encoder.project(enc_in), ctx[:, 2], ctx[:, 3])
         dec_xp = self.decoder.project(dec_const).expand(b, h, 4 * d)
         dec_out, _, _ = self.decoder.run(dec_xp, hn, cn)
         lstm_out = torch.cat([enc_out, dec_out], 1)  # (B, T, d)
-        temporal = self.lstm_norm(
-            F.glu(self.lstm_gate(lstm_out), -1) + torch.cat([enc_in, dec_in], 1)
-        )
-        enriched = self.enrich(temporal, c_enr)  # (B, T, d)
-        query = enriched[:, k:]  # (B, h, d)
-        hd = self.heads * self.dk
-        qkv = self.qkv_proj(enriched)  # (B, T, 2 H dk + dk)
-        q = qkv[:, k:, :hd].reshape(b, h, self.heads, self.dk).transpose(1, 2)  # (B, H, h, dk)
-        kk = qkv[:, :, hd : 2 * hd].reshape(b, k + h, self.heads, self.dk).permute(0, 2, 3, 1)
-        v = qkv[:, :, 2 * hd :].unsqueeze(1)  # (B, 1, T, dk)
-        scores = torch.matmul(q, kk) * (1.0 / math.sqrt(self.dk)) + self.mask  # (B, H, h, T)
-        attn = torch.matmul(self.attn_drop(torch.softmax(scores, -1)), v).mean(1)  # (B, h, dk)
-        x = self.attn_norm(F.glu(self.attn_gate(self.attn_out(attn)), -1) + query)
+        skip = torch.cat([enc_in, dec_const.expand(b, h, d)], 1)
+        temporal = self.lstm_norm(F.glu(self.lstm_gate(lstm_out), -1) + skip)
+        enriched = self.enrich.forward_projected(temporal, ctx[:, 1:2])  # (B, T, d)
+        # one projection for queries (pre-scaled by 1/sqrt(dk): weights only), keys, value
+        hd = heads * dk
+        scale = torch.ones_like(self.qkv_proj.bias)
+        scale[:hd] = 1.0 / math.sqrt(dk)
+        qkv = F.linear(enriched, self.qkv_proj.weight * scale[:, None], self.qkv_proj.bias * scale)
+        q = qkv[:, k:, :hd].reshape(b, h, heads, dk).transpose(1, 2)  # (B, H, h, dk)
+        kk = qkv[:, :, hd : 2 * hd].reshape(b, k + h, heads, dk).permute(0, 2, 3, 1)
+        # the value projection is shared by all heads: mean_H(A_H v) = mean_H(A_H) v
+        a = self.attn_drop(torch.softmax(torch.matmul(q, kk) + self.mask, -1)).mean(1)
+        attn = torch.matmul(a, qkv[:, :, 2 * hd :])  # (B, h, dk)
+        # attn_out then attn_gate: two affine maps, one matrix (weights only)
+        gw = self.attn_gate.weight @ self.attn_out.weight  # (2d, dk)
+        gb = self.attn_gate.weight @ self.attn_out.bias + self.attn_gate.bias
+        x = self.attn_norm(F.glu(F.linear(attn, gw, gb), -1) + enriched[:, k:])
         x = self.pos_grn(x)
         x = self.out_norm(F.glu(self.out_gate(x), -1) + temporal[:, k:])
         return self.quantiles(self.head(x))
