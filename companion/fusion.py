@@ -307,7 +307,7 @@ class Fusion:
         heading_rad: float | None = None,
     ) -> FixOutcome:
         """One GLOBAL_POSITION_INT. Velocities north/east in m/s; heading true, rad, or None."""
-        along, cte = self.runway.to_runway(lat_deg, lon_deg)
+        along, cte = self.runway.to_runway_scalar(lat_deg, lon_deg)
         s, c = self._sin, self._cos
         # d(cte)/dt: cte = -c*e + s*n
         out = self._lat.step(t_ns, float(cte), s * vn_mps - c * ve_mps, self._P0_lat)
@@ -331,7 +331,7 @@ class Fusion:
             t = source_t[better]
             if t is not None and t_ns - t < _HEADING_SOURCE_TIMEOUT_NS:
                 return FixOutcome.IGNORED
-        he = float(self.runway.heading_error(heading_rad))
+        he = self.runway.heading_error_scalar(heading_rad)
         out = self._hdg.step(t_ns, he, None, self._P0_hdg, wrap=True)
         if out is not FixOutcome.IGNORED:
             source_t[rank] = t_ns

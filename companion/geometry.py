@@ -17,6 +17,7 @@ scalars or numpy arrays and broadcast.
 
 from __future__ import annotations
 
+import functools
 import math
 from dataclasses import dataclass
 
@@ -57,6 +58,25 @@ def _ecef_to_geodetic(x, y, z):
     n = _A / np.sqrt(1.0 - _E2 * s * s)
     alt = p / np.cos(lat) - n
     return np.degrees(lat), np.degrees(lon), alt
+
+
+@functools.lru_cache(maxsize=64)
+def _frame(rw: Runway) -> tuple[float, ...]:
+    """Per-runway constants of the scalar paths: threshold ECEF, ENU rotation, heading."""
+    x0, y0, z0 = _geodetic_to_ecef(rw.threshold_lat_deg, rw.threshold_lon_deg, rw.elevation_m)
+    lat0 = math.radians(rw.threshold_lat_deg)
+    lon0 = math.radians(rw.threshold_lon_deg)
+    return (
+        float(x0),
+        float(y0),
+        float(z0),
+        math.sin(lat0),
+        math.cos(lat0),
+        math.sin(lon0),
+        math.cos(lon0),
+        math.sin(rw.heading_rad),
+        math.cos(rw.heading_rad),
+    )
 
 
 @dataclass(frozen=True)
@@ -135,6 +155,33 @@ class Runway:
         along = s * e + c * n
         cte = -c * e + s * n
         return along, cte
+
+    def to_runway_scalar(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        """:meth:`to_runway` for one point, in plain floats: the same operations in the same
+        order with ``math`` instead of numpy scalars (and the threshold's ECEF computed once),
+        so the result equals ``to_runway``'s wherever numpy's scalar sin/cos/sqrt are libm's
+        (tests/unit/test_core_fast_paths.py checks it); ~5x faster, for per-fix use."""
+        if not (math.isfinite(lat_deg) and math.isfinite(lon_deg)):
+            # math.sin raises on inf where numpy gives NaN: keep to_runway's answer.
+            along, cte = self.to_runway(lat_deg, lon_deg)
+            return float(along), float(cte)
+        x0, y0, z0, sl, cl, so, co, sh, ch = _frame(self)
+        lat = math.radians(lat_deg)
+        lon = math.radians(lon_deg)
+        s, c = math.sin(lat), math.cos(lat)
+        n = _A / math.sqrt(1.0 - _E2 * s * s)
+        alt = self.elevation_m
+        dx = (n + alt) * c * math.cos(lon) - x0
+        dy = (n + alt) * c * math.sin(lon) - y0
+        dz = (n * (1.0 - _E2) + alt) * s - z0
+        e = -so * dx + co * dy
+        nn = -sl * co * dx - sl * so * dy + cl * dz
+        return sh * e + ch * nn, -ch * e + sh * nn
+
+    def heading_error_scalar(self, heading_rad: float) -> float:
+        """:meth:`heading_error` for one float (the same wrap, Python's float modulo follows
+        the same rule as numpy's)."""
+        return (self.heading_rad - heading_rad + math.pi) % (2.0 * math.pi) - math.pi
 
     def from_runway(self, along_m, cte_m):
         """(along_m, cte_m) -> WGS84 (lat_deg, lon_deg) on the runway surface.
