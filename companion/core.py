@@ -300,14 +300,16 @@ class MonitorCore:
         last_fix = fu.last_fix_ns
         fresh = last_fix is not None and t - last_fix <= self._coast_ns
         sd_exceeded = fresh and not cte_var <= self._max_cte_var
-        slots = self._slots
-        if len(slots) == 1:  # the per-slot times and counts, without generators per poll
-            s0 = slots[0]
-            last_miss, last_error, misses = s0.last_miss_ns, s0.last_error_ns, s0.deadline_misses
-        else:
-            last_miss = _latest(s.last_miss_ns for s in slots)
-            last_error = _latest(s.last_error_ns for s in slots)
-            misses = sum(s.deadline_misses for s in slots)
+        # Latest miss/error time and total misses over the slots, one loop (runs per poll).
+        last_miss = last_error = None
+        misses = 0
+        for s in self._slots:
+            m, e = s.last_miss_ns, s.last_error_ns
+            if m is not None and (last_miss is None or m > last_miss):
+                last_miss = m
+            if e is not None and (last_error is None or e > last_error):
+                last_error = e
+            misses += s.deadline_misses
         h = HealthInputs(
             t_ns=t,
             start_ns=self._start_ns if self._start_ns is not None else t,
@@ -357,12 +359,3 @@ class MonitorCore:
             health=report,
             episode=self.tracker.info,
         )
-
-
-def _latest(times) -> int | None:
-    """Latest of optional ns times (None when all are None)."""
-    best = None
-    for t in times:
-        if t is not None and (best is None or t > best):
-            best = t
-    return best
