@@ -7,13 +7,15 @@ prints one JSON object keyed by model name (``tft``, ``mqcnn``, ``seq2seq``, ``d
 ``pytorch_forecasting_tft`` = its user-facing ``predict`` on a one-window frame,
 ``pytorch_forecasting_tft_forward`` = a bare forward on a prepared batch), each with ``p50_ms``,
 ``p99_ms``, ``mean_ms``, ``param_mb`` (parameter memory, MiB), ``peak_rss_increase_mb`` (peak
-resident memory of the measuring process above its post-import level, MiB) and ``n`` calls.
+resident memory of the measuring process above its post-import level, MiB) and ``n`` calls;
+``cpu_p50_ms`` / ``cpu_p99_ms`` are the same calls in thread CPU time (preemption left out: on
+a shared, loaded machine the wall-clock p99 is mostly other processes' time slices).
 Our models are measured through ``Forecaster.predict`` (normalisation, TorchScript, output
 de-normalisation included) at the study's sizes (TFT state 160, 4 heads; h = 3, cm = 3) with
 untrained weights (latency does not depend on their values). ``tft`` uses the static-context
 cache the live monitor gets for free within an episode; ``p50_ms_no_cache`` / ``p99_ms_no_cache``
 recompute the static part on every call. ``tft_default_cte`` is the shipped, trained default
-(its own state size). Each model runs in its own subprocess so peak memory is
+(its own state size) with ``load_s``, the time ``models.load_default`` takes. Each model runs in its own subprocess so peak memory is
 its own.
 """
 
@@ -54,24 +56,41 @@ def _peak_mb() -> float:
 
 
 def _timed(fn, n: int, warmup: int, before=None) -> dict:
+    """Wall-clock (``perf_counter_ns``) percentiles of ``n`` calls after ``warmup`` calls, with
+    the garbage collector off while timing (a collection inside one call is not the model's
+    latency). ``cpu_*``: the same calls in thread CPU time, which leaves out the time the
+    thread was preempted: on a shared machine the gap between the two is other processes."""
+    import gc
+
     import numpy as np
 
     for _ in range(warmup):
         if before:
             before()
         fn()
-    ts = np.empty(n)
-    for i in range(n):
-        if before:
-            before()
-        t0 = time.perf_counter()
-        fn()
-        ts[i] = time.perf_counter() - t0
-    ms = ts * 1e3
+    wall = np.empty(n, np.int64)
+    cpu = np.empty(n, np.int64)
+    clock, tclock = time.perf_counter_ns, time.thread_time_ns
+    gc.collect()
+    gc.disable()
+    try:
+        for i in range(n):
+            if before:
+                before()
+            c0 = tclock()
+            t0 = clock()
+            fn()
+            wall[i] = clock() - t0
+            cpu[i] = tclock() - c0
+    finally:
+        gc.enable()
+    ms, cms = wall / 1e6, cpu / 1e6
     return {
         "p50_ms": round(float(np.percentile(ms, 50)), 4),
         "p99_ms": round(float(np.percentile(ms, 99)), 4),
         "mean_ms": round(float(ms.mean()), 4),
+        "cpu_p50_ms": round(float(np.percentile(cms, 50)), 4),
+        "cpu_p99_ms": round(float(np.percentile(cms, 99)), 4),
         "n": n,
     }
 
@@ -96,10 +115,13 @@ def _ours(kind: str, n: int) -> dict:
     w = make_windows(ds, schema, K, H, Part.TEST)
     window = Window(w.y_past[0], w.past_real[0], w.static_cat[0], w.static_real[0])
     base = _rss_mb()
+    load_s = None
     if kind == "tft_default_cte":
         from models import load_default
 
+        t0 = time.perf_counter()
         fc = load_default("cte")
+        load_s = time.perf_counter() - t0
         module, kind = fc.module, "tft"
     else:
         spec = ForecastSpec(kind, "cte", H, K // H, 1.0, QUANTILES, schema)
@@ -108,16 +130,19 @@ def _ours(kind: str, n: int) -> dict:
         fc = TorchForecaster(module, spec, Normalizer.fit(ds, schema), params=params)
     out = fc.predict(window)
     assert out.shape == (H, len(QUANTILES)) and np.all(np.diff(out, axis=-1) >= 0)
-    res = _timed(lambda: fc.predict(window), n, warmup=max(50, n // 10))
+    res = _timed(lambda: fc.predict(window), n, warmup=max(200, n // 10))
     if kind == "tft":
-        nc = _timed(lambda: fc.predict(window), n, warmup=50, before=fc.clear_cache)
+        nc = _timed(lambda: fc.predict(window), n, warmup=200, before=fc.clear_cache)
         res["p50_ms_no_cache"], res["p99_ms_no_cache"] = nc["p50_ms"], nc["p99_ms"]
+        res["cpu_p50_ms_no_cache"], res["cpu_p99_ms_no_cache"] = nc["cpu_p50_ms"], nc["cpu_p99_ms"]
     res["param_mb"] = _param_mb(module)
     res["n_params"] = int(sum(p.numel() for p in module.parameters()))
     res["state_size"] = fc.params.hidden_size if kind == "tft" else None
     if kind == "deepar":
         res["n_samples"] = fc.n_samples
     res["peak_rss_increase_mb"] = round(_peak_mb() - base, 1)
+    if load_s is not None:
+        res["load_s"] = round(load_s, 3)  # models.load_default: read, verify, trace, freeze
     return res
 
 
@@ -218,7 +243,7 @@ def _worker(name: str, n: int) -> dict:
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--json", action="store_true", help="print one JSON object (the default)")
-    ap.add_argument("--n", type=int, default=2000, help="timed calls per model (ours)")
+    ap.add_argument("--n", type=int, default=5000, help="timed calls per model (ours)")
     ap.add_argument(
         "--n-pf-predict", type=int, default=40, help="timed pytorch-forecasting predicts"
     )

@@ -27,7 +27,11 @@ class GroupedLinear(nn.Module):
         self.bias = nn.Parameter(torch.zeros(groups, d_out))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.einsum("...gi,gio->...go", x, self.weight) + self.bias
+        # baddbmm over a (G, N, i) view: einsum's equation handling costs more than the
+        # arithmetic at batch size 1 (about 50 vs 40 us for 4 x (160 -> 320) here)
+        g, i = self.weight.shape[0], self.weight.shape[1]
+        y = torch.baddbmm(self.bias.unsqueeze(1), x.reshape(-1, g, i).transpose(0, 1), self.weight)
+        return y.transpose(0, 1).reshape(x.shape[:-1] + (self.weight.shape[2],))
 
 
 class GRN(nn.Module):
