@@ -39,36 +39,53 @@ _MIN_RECORD = 8 + _V2_OVERHEAD
 class _Fields:
     """What the Decoder reads of a pymavlink message, without its constructor: the fields
     as attributes (the same values: the constructors of types without char fields only
-    assign them), the header getters and the type name. Used for those types only."""
+    assign them), the header getters and the type name. One subclass per message type
+    (:func:`_holder`) assigns the fields straight from the unpacked payload tuple."""
 
-    def __init__(self, fields: dict, header, msgname: str) -> None:
-        self.__dict__.update(fields)
-        self._header = header
-        self._type = msgname
+    __slots__ = ("_sys", "_comp", "_timestamp")
+    _mid = -1
+    _type = ""
 
     def get_msgId(self) -> int:
-        return self._header.msgId
+        return self._mid
 
     def get_srcSystem(self) -> int:
-        return self._header.srcSystem
+        return self._sys
 
     def get_srcComponent(self) -> int:
-        return self._header.srcComponent
+        return self._comp
 
     def get_type(self) -> str:
         return self._type
 
 
+def _holder(cls) -> type:
+    """The _Fields subclass of pymavlink message class ``cls``: ``holder(t, sys, comp)`` with
+    ``t`` the payload tuple in wire order, fields assigned in ``cls.orders``' order as
+    ``MAVLink.decode`` reorders them."""
+    names = list(cls.fieldnames)
+    lines = [f"    self.{n} = t[{cls.orders[i]}]" for i, n in enumerate(names)]
+    src = "def __init__(self, t, sys, comp):\n    self._sys = sys\n    self._comp = comp\n"
+    ns: dict = {}
+    exec(src + "\n".join(lines) + "\n", ns)  # generated once per type at import
+    attrs = {"__slots__": tuple(names), "__init__": ns["__init__"]}
+    attrs.update(_mid=cls.id, _type=cls.msgname)
+    return type(f"_{cls.msgname}_fields", (_Fields,), attrs)
+
+
 def _fast_types() -> dict[int, tuple]:
     """msg id -> what ``MAVLink.decode`` looks up per message, for the types without array
-    fields (the telemetry we read); other ids go through ``decode`` itself."""
+    fields (the telemetry we read); other ids go through ``decode`` itself. The last item is
+    the field holder class for types without char fields, else None (pymavlink's own class
+    is built: its constructor decodes the strings)."""
     out = {}
     for mid, cls in mavlink.mavlink_map.items():
         if sum(cls.lengths) != len(cls.lengths):
             continue
         has_str = "s" in cls.unpacker.format
-        out[mid] = (cls, bytes((cls.crc_extra,)), cls.unpacker.unpack, cls.unpacker.size)
-        out[mid] += (tuple(cls.orders), has_str, tuple(cls.fieldnames), cls.msgname)
+        unp = cls.unpacker
+        out[mid] = (cls, bytes((cls.crc_extra,)), unp.unpack, unp.unpack_from, unp.size)
+        out[mid] += (tuple(cls.orders), None if has_str else _holder(cls))
     return out
 
 
@@ -123,6 +140,7 @@ class TlogSource:
         crc16 = mavlink.mcrf4xx  # fastcrc's CRC-16/MCRF4XX, what x25crc calls
         fast = _FAST
         unpack_stamp = _STAMP.unpack_from
+        view = memoryview(data)  # CRC input without copies
         n = len(data)
         pos = 0
         last = None
@@ -143,19 +161,18 @@ class TlogSource:
                     except error:
                         break
                 else:
-                    cls, extra, unpack, csize, order, has_str, names, msgname = info
+                    cls, extra, unpack, unpack_from, csize, order, holder = info
                     crc = data[end - 2] | (data[end - 1] << 8)
-                    if crc16(data[p + 1 : end - 2] + extra, 0xFFFF) != crc:
+                    if crc16(extra, crc16(view[p + 1 : end - 2], 0xFFFF)) != crc:
                         break  # pymavlink's reader reports it as BAD_DATA
-                    payload = data[p + 10 : end - 2]
-                    if mlen < csize:
-                        payload += bytes(csize - mlen)
-                    elif mlen > csize:
-                        payload = payload[:csize]
-                    t = unpack(payload)
-                    fields = [t[i] for i in order]
-                    hdr = header(mid, 0, data[p + 3], mlen, data[p + 4], data[p + 5], data[p + 6])
-                    if has_str:
+                    if mlen >= csize:  # decode() drops bytes past the known fields
+                        t = unpack_from(data, p + 10)
+                    else:  # MAVLink 2 trims trailing zeros: decode() pads them back
+                        t = unpack(data[p + 10 : end - 2] + bytes(csize - mlen))
+                    if holder is not None:
+                        msg = holder(t, data[p + 5], data[p + 6])
+                    else:
+                        fields = [t[i] for i in order]
                         for i, v in enumerate(fields):
                             if isinstance(v, bytes):
                                 fields[i] = v.rstrip(b"\x00")
@@ -165,9 +182,9 @@ class TlogSource:
                         msg._msgbuf = msgbuf
                         msg._payload = msgbuf[6:-2]  # sic: decode() slices from 6
                         msg._crc = crc
-                        msg._header = hdr
-                    else:
-                        msg = _Fields(dict(zip(names, fields, strict=True)), hdr, msgname)
+                        msg._header = header(
+                            mid, 0, data[p + 3], mlen, data[p + 4], data[p + 5], data[p + 6]
+                        )
                 (tusec,) = unpack_stamp(data, pos)
                 ts = tusec * 1.0e-6  # as mavlogfile.pre_message computes it
                 msg._timestamp = ts
