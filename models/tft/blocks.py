@@ -206,12 +206,17 @@ class RealVariableSelection(nn.Module):
         return out + (const_out.transpose(0, 1) * w[..., :nc].unsqueeze(-1)).sum(-2)
 
     def _grn_tail(self, pre: torch.Tensor, skip: torch.Tensor, g0: int, g1: int) -> torch.Tensor:
-        """The grouped GRN tail of variables g0..g1-1, variables-first: (G, N, d) -> (G, N, d)."""
-        t = self.var_grn
-        x = torch.baddbmm(t.fc1.bias[g0:g1, None], F.elu(pre), t.fc1.weight[g0:g1])
-        x = torch.baddbmm(t.gate.bias[g0:g1, None], t.drop(x), t.gate.weight[g0:g1])
-        x = F.layer_norm(F.glu(x, -1) + skip, (self.d,))
-        return torch.addcmul(t.beta[g0:g1, None], x, t.gamma[g0:g1, None])
+        return grouped_tail(self.var_grn, pre, skip, g0, g1)
+
+
+def grouped_tail(
+    t: GroupedGRNTail, pre: torch.Tensor, skip: torch.Tensor, g0: int, g1: int
+) -> torch.Tensor:
+    """``t`` restricted to groups g0..g1-1, variables-first: (G, N, d) -> (G, N, d)."""
+    x = torch.baddbmm(t.fc1.bias[g0:g1, None], F.elu(pre), t.fc1.weight[g0:g1])
+    x = torch.baddbmm(t.gate.bias[g0:g1, None], t.drop(x), t.gate.weight[g0:g1])
+    x = F.layer_norm(F.glu(x, -1) + skip, (t.d,))
+    return torch.addcmul(t.beta[g0:g1, None], x, t.gamma[g0:g1, None])
 
 
 class LSTMLayer(nn.Module):

@@ -34,6 +34,7 @@ from models.tft.blocks import (
     RealVariableSelection,
     VariableSelection,
 )
+from models.tft.static import category_groups, static_selection
 
 
 class TFTModule(nn.Module):
@@ -51,6 +52,12 @@ class TFTModule(nn.Module):
         self.static_cat_emb = CategoryEmbedding(dims.static_cardinalities, d)
         self.static_real_emb = RealEmbedding(dims.n_static_real, d)
         self.static_vsn = VariableSelection(n_static, d, drop, context=False)
+        # the folded inference form needs a selection GRN (> 1 variable), categories and reals
+        self._fold_static = (
+            n_static > 1 and dims.n_static_real > 0 and n_static > dims.n_static_real
+        )
+        groups = category_groups(tuple(dims.static_cardinalities))
+        self.register_buffer("cat_groups", groups, persistent=False)
         # four static context GRNs (selection, enrichment, h0, c0) share their input
         self.ctx_fc2 = nn.Linear(d, 4 * d)
         self.ctx_tail = GroupedGRNTail(4, d, drop)
@@ -86,9 +93,20 @@ class TFTModule(nn.Module):
         """(B, C) codes, (B, S) reals -> (B, 4, d): the selection and enrichment contexts
         already through their GRNs' context layers (``enc_vsn.sel_ctx``, ``enrich.ctx``), then
         the LSTM's h0 and c0. Fixed within an episode: the runtime caches it."""
-        pc, xc = self.static_cat_emb(static_cat)
-        pr, xr = self.static_real_emb(static_real)
-        static = self.static_vsn(torch.cat([pc, pr], 1), torch.cat([xc, xr], 1))  # (B, d)
+        if self.training or self._fold_static is False:
+            pc, xc = self.static_cat_emb(static_cat)
+            pr, xr = self.static_real_emb(static_real)
+            static = self.static_vsn(torch.cat([pc, pr], 1), torch.cat([xc, xr], 1))  # (B, d)
+        else:  # inference: categories' terms from a weights-only table (models.tft.static)
+            static = static_selection(
+                self.static_vsn,
+                self.static_cat_emb,
+                self.static_real_emb,
+                self.cat_groups,
+                static_cat,
+                static_real,
+                len(self.dims.static_cardinalities),
+            )
         pre = self.ctx_fc2(static).view(-1, 4, self.d)
         ctx = self.ctx_tail(pre, static.unsqueeze(1))
         # the selection and enrichment contexts enter their GRNs through one linear map each:

@@ -72,3 +72,18 @@ def test_state160_optimised_equals_eager_with_and_without_static_cache():
         np.testing.assert_allclose(fc.predict(w), eager[i], atol=TOL, rtol=0)  # cached
         fc.clear_cache()
         np.testing.assert_allclose(fc.predict(w), eager[i], atol=TOL, rtol=0)  # recomputed
+
+
+def test_folded_static_selection_equals_the_plain_variable_selection_for_every_category():
+    module, _, _ = _paper_module()
+    cards = module.dims.static_cardinalities
+    grid = torch.cartesian_prod(*[torch.arange(c) for c in cards])  # every category combination
+    reals = torch.randn(
+        grid.shape[0], module.dims.n_static_real, generator=torch.Generator().manual_seed(1)
+    )
+    with torch.inference_mode():
+        folded = module.static_contexts(grid, reals)
+        module._fold_static = False
+        plain = module.static_contexts(grid, reals)
+    assert torch.allclose(folded, plain, atol=TOL, rtol=0)
+    assert not torch.equal(folded[0], folded[-1])  # the categories do reach the contexts
