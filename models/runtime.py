@@ -137,7 +137,12 @@ class TorchForecaster:
                     },
                     check_trace=False,
                 )
-                frozen = torch.jit.freeze(traced, preserved_attrs=["static_contexts", "temporal"])
+                methods = ["static_contexts", "temporal"]
+                frozen = torch.jit.freeze(traced, preserved_attrs=methods)
+                # its frozen-linear pass stores weights pre-transposed for a plain matmul,
+                # faster here than the (out, in) linear kernel (~5 % of a TFT forecast, 0.03 s
+                # to build); only the TFT: it would also move convolutions to oneDNN
+                frozen = torch.jit.optimize_for_inference(frozen, other_methods=methods)
             else:
                 frozen = torch.jit.freeze(torch.jit.trace(self.module, example, check_trace=False))
             err = float((frozen(*example) - self.module(*example)).abs().max())
