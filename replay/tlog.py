@@ -213,7 +213,12 @@ class TlogSource:
         yield from self._clean_prefix(data)
         if self._pos == len(data):
             return
-        conn = mavutil.mavlink_connection(str(self.path), dialect=DIALECT)
+        try:
+            conn = mavutil.mavlink_connection(str(self.path), dialect=DIALECT)
+        except AttributeError:
+            # pymavlink's mmap reader indexes the file first and fails on a file cut inside
+            # its first packet; the plain log reader it builds on reads the file the same way.
+            conn = mavutil.mavlogfile(str(self.path))
         self._f = conn.f
         try:
             self._resume(conn)

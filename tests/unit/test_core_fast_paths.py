@@ -17,6 +17,7 @@ from filterpy.kalman import KalmanFilter
 from companion.fusion import _Channel
 from companion.geometry import KMWH_04, Runway
 from mavlink_io.decode import Decoder
+from replay.errors import LogFormatError
 from replay.synth import VIOLATING, synth_packets, write_tlog
 from replay.tlog import TlogSource
 
@@ -114,3 +115,10 @@ def test_tlog_clean_prefix_reads_exactly_what_pymavlinks_reader_reads(tmp_path, 
     assert fast_stats == ref_stats
     if damage != "clean":
         assert ref_stats.bad_packets > 0
+
+
+def test_tlog_cut_inside_its_first_packet_is_one_clear_error(tmp_path):
+    path = tmp_path / "tiny.tlog"
+    path.write_bytes(_tlog(tmp_path)[:20])
+    with pytest.raises(LogFormatError, match="no MAVLink message found"):
+        list(TlogSource(path, Decoder()).samples())
