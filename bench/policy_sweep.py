@@ -28,12 +28,21 @@ import time
 
 import numpy as np
 
+# Replaying one policy over 150 recorded scenarios takes ~10 s on the shared CPU, hence a
+# focused grid (the 108-setting timing grid before it found nothing <= 1/h at cte >= 0.9).
+# Warnings stay at the sensitive q (0.995 by default); the intervention's stricter rule
+# (intervene_quantile agreement for intervene_cycles) and whether he intervenes at all
+# ("he_intervene": requirements.he.action intervene|warn) are swept beside the timing.
 GRID = {
-    "quantile": (0.95, 0.975, 0.995),
-    "debounce_cycles": (1, 2, 3),
-    "escalate_after_s": (0.0, 1.0, 2.0, 4.0),
-    "escalate_within_s": (1.0, 2.0, 3.0),
+    "quantile": (0.995,),
+    "debounce_cycles": (2,),
+    "escalate_after_s": (1.0, 2.0),
+    "escalate_within_s": (1.0,),
+    "intervene_quantile": (0.0, 0.95, 0.975),
+    "intervene_cycles": (1, 3, 6),
+    "he_intervene": (True, False),
 }
+_NOT_POLICY = ("he_intervene",)  # RequirementConfig.intervene of he, not a PolicyConfig field
 
 
 def record(seed, scenario, cfg, forecasters):
@@ -74,7 +83,7 @@ def _requantile(f, q: float):
     )  # fmt: skip
 
 
-def replay_policy(rows, pcfg):
+def replay_policy(rows, pcfg, he_intervene: bool = True):
     """(alerts [(t_s, kind, req)], first action (t_s, req) or None, number of action
     requests) under policy ``pcfg``."""
     from companion.policy import RequirementPolicy
@@ -91,7 +100,8 @@ def replay_policy(rows, pcfg):
         for req, (f, m, reason) in per.items():
             pol = pols.get(req)
             if pol is None:
-                pol = pols[req] = RequirementPolicy(req, pcfg, True)
+                act = he_intervene or req.value != "he"
+                pol = pols[req] = RequirementPolicy(req, pcfg, act)
             _d, al, acts = pol.step(t_ns, _requantile(f, pcfg.quantile), m, reason)
             alerts.extend((a.t_ns / 1e9, a.kind.value, req.value) for a in al)
             if acts:
@@ -127,14 +137,16 @@ def _onset(alerts, req: str, t_v: float):
     return onset
 
 
-def score(recs, pcfg, action: str, min_forecastable_s: float, cache: dict) -> dict:
+def score(
+    recs, pcfg, action: str, min_forecastable_s: float, cache: dict, he_intervene: bool = True
+) -> dict:
     from companion.sim_driver import world_outcome
 
     res = {"cte": [0, 0, []], "he": [0, 0, []]}  # preventable, prevented, leads
     nominal_h = 0.0
     false_int = false_warn = 0
     for seed, sc, run, rows in recs:
-        alerts, first, n_req = replay_policy(rows, pcfg)
+        alerts, first, n_req = replay_policy(rows, pcfg, he_intervene)
         off = {"cte": run.first_cte_violation_s, "he": run.first_he_violation_s}
         if off["cte"] is None and off["he"] is None:
             nominal_h += run.duration_s / 3600
@@ -158,7 +170,8 @@ def score(recs, pcfg, action: str, min_forecastable_s: float, cache: dict) -> di
             o = _onset(alerts, r, t_v)
             if o is not None:
                 res[r][2].append(t_v - o)
-    out = {k: getattr(pcfg, k) for k in GRID}
+    out = {k: getattr(pcfg, k) for k in GRID if k not in _NOT_POLICY}
+    out["he_intervene"] = he_intervene
     for r, (n, k, leads) in res.items():
         out[f"{r}_preventable"] = n
         out[f"{r}_share_prevented"] = round(k / n, 3) if n else None
@@ -183,11 +196,13 @@ def sweep(recs, cfg, actions, min_forecastable_s: float, top: int) -> dict:
     per_action = {}
     for action in actions:
         cache: dict = {}
-        current = score(recs, cfg.policy, action, min_forecastable_s, cache)
+        current = score(recs, cfg.policy, action, min_forecastable_s, cache, cfg.he.intervene)
         grid = []
         for combo in tqdm(combos, desc=f"policies ({action})", file=sys.stderr):
-            pcfg = dataclasses.replace(cfg.policy, **dict(zip(GRID, combo, strict=True)))
-            grid.append(score(recs, pcfg, action, min_forecastable_s, cache))
+            kw = dict(zip(GRID, combo, strict=True))
+            he_int = kw.pop("he_intervene")
+            pcfg = dataclasses.replace(cfg.policy, **kw)
+            grid.append(score(recs, pcfg, action, min_forecastable_s, cache, he_int))
         grid.sort(key=_rank)
         # The quietest policy that still prevents >= 90 % of the cte violations.
         ok90 = [r for r in grid if (r["cte_share_prevented"] or 0) >= 0.9]

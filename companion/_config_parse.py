@@ -32,6 +32,7 @@ from companion.decisions import Requirement
 from companion.errors import ConfigError
 from companion.geometry import KMWH_04, Runway
 from companion.scenario import CloudCover, PeriodOfDay
+from models.api import QUANTILES
 
 _MISSING = object()
 _COMPONENT_IDS = (191, 192, 193, 194)  # MAV_COMP_ID_ONBOARD_COMPUTER .. 4
@@ -173,6 +174,9 @@ def _requirement(s: _Section, req: Requirement, base: Path) -> RequirementConfig
     enabled = s.boolean("enabled", True)
     thr = s.number(unit_key, 5.0, lo=0.0, lo_open=True)
     model = s.string("model", f"default:{req.value}")
+    act = s.string("action", "intervene")
+    if act not in ("intervene", "warn"):
+        raise ConfigError(f"{s._k('action')}: expected 'intervene' or 'warn', found {act!r}")
     if not model.startswith("default:"):
         p = _path(model, base)
         if not p.is_file():
@@ -182,7 +186,7 @@ def _requirement(s: _Section, req: Requirement, base: Path) -> RequirementConfig
             )
         model = str(p)
     s.finish()
-    return RequirementConfig(req, enabled, thr, model)
+    return RequirementConfig(req, enabled, thr, model, act == "intervene")
 
 
 def _dataclass_from(s: _Section, cls: type, bounds: dict[str, tuple]) -> Any:
@@ -255,8 +259,18 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
             "cooldown_s": (0.0, None, False),
             "escalate_after_s": (0.0, None, False),
             "escalate_within_s": (0.0, None, False),
+            "intervene_quantile": (0.0, 1.0, False),
+            "intervene_cycles": _CYCLES,
+            "intervene_margin": (0.0, None, False),
         },
     )
+    if policy.intervene_quantile > 0.0 and not any(
+        abs(policy.intervene_quantile - lv) < 1e-9 for lv in QUANTILES
+    ):
+        raise ConfigError(
+            f"policy.intervene_quantile: expected 0 (off) or one of {list(QUANTILES)}, "
+            f"found {policy.intervene_quantile}"
+        )
     if policy.quantile >= 1.0:
         raise ConfigError(f"policy.quantile: expected a level in (0.5, 1), found {policy.quantile}")
 

@@ -59,6 +59,7 @@ class RequirementConfig:
     enabled: bool = True
     threshold: float = 5.0
     model: str = ""  # "default:cte" / "default:he" or a path to an artifact
+    intervene: bool = True  # escalation sends the action (False: "action: warn", alerts only)
 
 
 @dataclass(frozen=True)
@@ -73,6 +74,11 @@ class PolicyConfig:
     escalate_after_s: float = 1.0  # WARNING persisting this long (s) -> CRITICAL + action
     escalate_within_s: float = 1.0  # breach predicted within this time -> CRITICAL at once
     escalate_on_violation: bool = True  # an actual violation while warned -> CRITICAL
+    # The intervention's stricter rule: "persists"/"imminent" also need this quantile's max over
+    # the horizon >= 0 (0: off) for intervene_cycles consecutive cycles.
+    intervene_quantile: float = 0.0
+    intervene_cycles: int = 1
+    intervene_margin: float = 0.0  # > 0: also |metric| >= threshold - margin (m / deg); 0: off
 
 
 @dataclass(frozen=True)
@@ -248,11 +254,13 @@ def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
                 "enabled": cfg.cte.enabled,
                 "threshold_m": cfg.cte.threshold,
                 "model": cfg.cte.model,
+                "action": "intervene" if cfg.cte.intervene else "warn",
             },
             "he": {
                 "enabled": cfg.he.enabled,
                 "threshold_deg": cfg.he.threshold,
                 "model": cfg.he.model,
+                "action": "intervene" if cfg.he.intervene else "warn",
             },
         },
         "policy": _plain(cfg.policy),

@@ -10,6 +10,12 @@ Forecast says so). Then, per requirement:
   ``escalate_after_s`` seconds after the warning, when the breach is predicted within
   ``escalate_within_s``, or when the requirement is actually violated while warned; once per
   warning (the action is not re-requested every cycle);
+- the intervention is stricter than the warning: with ``intervene_quantile`` > 0, a
+  "persists"/"imminent" escalation also needs that lower quantile (e.g. the median) to predict
+  the breach over the horizon, for ``intervene_cycles`` consecutive warned cycles (the q=0.995
+  warning stays early and sensitive; the action waits for agreement); with
+  ``intervene_margin`` > 0 also the current |metric| within that margin of the threshold
+  (requirement units). An actual violation escalates regardless;
 - hysteresis: INFO "clear" only after ``hysteresis_cycles`` consecutive non-predicted cycles;
 - cooldown: at most one WARNING per ``cooldown_s`` (a suppressed warning also suppresses its
   "clear", so the operator never sees an unpaired message). CRITICAL is never suppressed.
@@ -58,6 +64,7 @@ class RequirementPolicy:
         self.act = act and cfg.escalate
         self._cooldown_ns = int(cfg.cooldown_s * 1e9)
         self._persist_ns = int(cfg.escalate_after_s * 1e9)
+        self.agree_cycles = 0  # consecutive cycles the intervention quantile predicts a breach
         self.warned_since_ns: int | None = None  # when the current WARNING state began
         self.state = PolicyState.NOMINAL
         self.predicted_cycles = 0
@@ -75,8 +82,10 @@ class RequirementPolicy:
         actions: tuple[ActionRequest, ...] = ()
         if forecast is None:
             self.predicted_cycles = 0
+            self.agree_cycles = 0
         elif forecast.predicted_violation:
             self.predicted_cycles += 1
+            self.agree_cycles = self.agree_cycles + 1 if self._agrees(forecast) else 0
             self.clear_cycles = 0
             if self.state is PolicyState.NOMINAL:
                 if self.predicted_cycles >= self.cfg.debounce_cycles:
@@ -89,6 +98,7 @@ class RequirementPolicy:
                         alerts, actions = self._escalate(t_ns, forecast, why)
         else:
             self.predicted_cycles = 0
+            self.agree_cycles = 0
             if self.state is not PolicyState.NOMINAL:
                 self.clear_cycles += 1
                 if self.clear_cycles >= self.cfg.hysteresis_cycles:
@@ -112,12 +122,26 @@ class RequirementPolicy:
         return self._clear(t_ns, f"{self.req.label} clear: run ended")
 
     # -- transitions ------------------------------------------------------------------------------
+    def _agrees(self, f: Forecast) -> bool:
+        """The intervention quantile also predicts the breach (True when the gate is off)."""
+        q = self.cfg.intervene_quantile
+        if q <= 0.0:
+            return True
+        for i, lv in enumerate(f.levels):
+            if abs(lv - q) < 1e-9:
+                return bool(f.quantiles[:, i].max() >= 0.0)
+        return f.predicted_violation  # level not produced (refused at start-up by check_spec)
+
     def _escalation_reason(self, t_ns: int, f: Forecast, m: Metric) -> str | None:
         c = self.cfg
         if not c.escalate:
             return None
         if c.escalate_on_violation and m.y >= 0.0:
             return "violated"
+        if self.agree_cycles < c.intervene_cycles:
+            return None
+        if c.intervene_margin > 0.0 and not m.y >= -c.intervene_margin:  # NaN: not near
+            return None
         if f.time_to_breach_s is not None and f.time_to_breach_s <= c.escalate_within_s:
             return "imminent"
         if self.warned_since_ns is not None and t_ns - self.warned_since_ns >= self._persist_ns:

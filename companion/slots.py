@@ -61,7 +61,8 @@ class RequirementSlot:
         why = check_spec(req, f, cfg.policy.quantile)
         self.forecaster = f if why is None else None
         self.mismatch = why
-        self.policy = RequirementPolicy(req, cfg.policy, cfg.action.acts)
+        acts = cfg.action.acts and cfg.requirement(req).intervene  # per-requirement action
+        self.policy = RequirementPolicy(req, cfg.policy, acts)
         self.q = cfg.policy.quantile
         self.deadline_ns = int(cfg.health.forecaster_deadline_ms * 1e6)
         self.deadline_misses = 0

@@ -19,6 +19,7 @@ from companion.config import (
     to_dict,
     to_yaml,
 )
+from companion.decisions import Requirement
 from companion.errors import ConfigError
 from companion.geometry import KMWH_04
 from companion.scenario import CloudCover, PeriodOfDay
@@ -139,6 +140,18 @@ def _err(data: dict) -> str:
             "10",
         ),
         (
+            {"requirements": {"he": {"action": "stop"}}},
+            "requirements.he.action",
+            "'stop'",
+            "'warn'",
+        ),
+        (
+            {"policy": {"intervene_quantile": 0.6}},
+            "policy.intervene_quantile",
+            "0.6",
+            "0.975",
+        ),
+        (
             {"tracker": {"stop_speed_mps": 2.0}},
             "tracker.stop_speed_mps",
             "2.0",
@@ -209,3 +222,13 @@ def test_relative_paths_resolve_against_the_config_file(tmp_path):
     cfg = load_config(tmp_path / "m.yaml")
     assert cfg.runway.name == "KMWH 04"
     assert cfg.mavlink.signing_key == tmp_path / "key.bin"
+
+
+def test_requirement_action_warn_keeps_that_requirement_from_intervening():
+    from companion.slots import RequirementSlot
+    from companion.testing_forecaster import TrendForecaster
+
+    cfg = config_from_dict({"requirements": {"he": {"action": "warn"}}})
+    assert cfg.cte.intervene and not cfg.he.intervene
+    assert RequirementSlot(Requirement.CTE, cfg, TrendForecaster("cte")).policy.act
+    assert not RequirementSlot(Requirement.HE, cfg, TrendForecaster("he")).policy.act

@@ -152,3 +152,34 @@ def test_alert_texts_fit_one_statustext():
     p = _policy(debounce_cycles=1, escalate_within_s=5.0)
     alerts, _, _ = _drive(p, [[-10.0, -0.1, 123.4]])
     assert all(len(a.text) <= 50 for a in alerts)
+
+
+WEAK = [-1.0, -0.2, 0.1]  # q99.5 breaches, the median (0.1 - 0.5) does not
+
+
+def test_intervention_waits_for_the_lower_quantile_while_the_warning_does_not():
+    p = _policy(debounce_cycles=1, escalate_after_s=0.0, intervene_quantile=0.5)
+    alerts, actions, _ = _drive(p, [WEAK] * 20)
+    assert [a.severity for a in alerts] == [Severity.WARNING] and actions == []
+
+
+def test_intervention_needs_intervene_cycles_of_agreement():
+    p = _policy(debounce_cycles=1, escalate_after_s=0.0, intervene_quantile=0.5, intervene_cycles=3)
+    alerts, actions, _ = _drive(p, [BREACH, BREACH, WEAK, BREACH, BREACH, BREACH])
+    assert [a.severity for a in alerts] == [Severity.WARNING, Severity.CRITICAL]
+    assert alerts[1].t_ns == 5 * NS and len(actions) == 1
+
+
+def test_actual_violation_escalates_despite_the_intervention_gate():
+    p = _policy(debounce_cycles=1, intervene_quantile=0.5, intervene_cycles=5)
+    _drive(p, [WEAK])
+    _, a, act = p.step(NS, _fc(WEAK, t=NS), _m(0.2), None)
+    assert a[0].severity is Severity.CRITICAL and "violated" in a[0].text and len(act) == 1
+
+
+def test_intervention_margin_waits_until_the_metric_is_near_the_threshold():
+    p = _policy(debounce_cycles=1, escalate_after_s=0.0, intervene_margin=1.0)
+    _, actions, _ = _drive(p, [BREACH] * 5, y=-3.0)
+    assert actions == []
+    _, act = p.step(5 * NS, _fc(BREACH, t=5 * NS), _m(-0.5), None)[1:]
+    assert len(act) == 1
