@@ -9,7 +9,11 @@
 # - training: "small" presets, epochs of 40 batches (steps_per_epoch), at most 6 epochs,
 #   patience 2, a 20k-window training subsample, a 30 s wall cap per fit (max_seconds).
 # - DeepAR draws 400 sample paths (n_samples; the paper's library uses more) and every model is
-#   scored on the first 150 test episodes (eval_max_episodes), also the hp stage's val q-Risk.
+#   scored on the first 50 test episodes (eval_max_episodes; ~1.9k windows at cm=3), 100
+#   windows for latency. The run started with 150 episodes: DeepAR's sampled forecasts took
+#   ~60 s a trial, so it was stopped during the hp stage and resumed with 50 (these options
+#   are not part of a trial's fingerprint; the 41 hp trials finished before keep their val
+#   q-Risk on 150 validation episodes, which is informative only: selection uses val_loss).
 #   nohup nice -n 10 companion study --config configs/study_mid_session.yaml \
 #       --out /work/runs/study_mid --workers 1
 name: mid_session
@@ -24,7 +28,7 @@ repetitions: 5
 seed: 7
 device: cpu
 refit: true
-eval_max_episodes: 150
+eval_max_episodes: 50
 training:
   preset: small
   epochs: 6
@@ -60,4 +64,4 @@ hpsearch:
       decoder_layers: [1, 2, 4]
       decoder_neurons: [20, 80]
 rq3_quantile: 0.995
-latency_windows: 200
+latency_windows: 100
