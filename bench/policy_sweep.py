@@ -28,18 +28,24 @@ import time
 
 import numpy as np
 
-# Replaying one policy over 150 recorded scenarios takes ~10 s on the shared CPU, hence a
-# focused grid (the 108-setting timing grid before it found nothing <= 1/h at cte >= 0.9).
-# Warnings stay at the sensitive q (0.995 by default); the intervention's stricter rule
-# (intervene_quantile agreement for intervene_cycles) and whether he intervenes at all
-# ("he_intervene": requirements.he.action intervene|warn) are swept beside the timing.
+# Scoring a policy over 150 recorded scenarios takes up to ~10 s on the shared CPU (the
+# world re-simulations after each new action time), hence a focused grid. Warnings stay at the
+# sensitive q=0.995; swept: the intervention's stricter rule (intervene_quantile must breach,
+# within intervene_within_s when > 0, for intervene_cycles cycles) and whether he intervenes
+# at all ("he_intervene": requirements.he.action intervene|warn). Tried before and dropped
+# (150 scenarios, rover HOLD): the 108-setting timing grid (quantile 0.95-0.995, debounce 1-3,
+# escalate_after_s 0-4, escalate_within_s 1-3: nothing <= 1/h at cte >= 0.9); the median as the
+# intervention quantile (0 false interventions, cte prevented <= 0.67: too late at 1 Hz);
+# intervene_margin 1-3 (no change to the false interventions: they happen at |cte| > 4 m);
+# escalate_after_s 2 (identical to 1 with the gate).
 GRID = {
     "quantile": (0.995,),
     "debounce_cycles": (2,),
-    "escalate_after_s": (1.0, 2.0),
+    "escalate_after_s": (1.0,),
     "escalate_within_s": (1.0,),
-    "intervene_quantile": (0.0, 0.95, 0.975),
-    "intervene_cycles": (1, 3, 6),
+    "intervene_quantile": (0.0, 0.95, 0.975, 0.995),
+    "intervene_cycles": (1, 2),
+    "intervene_within_s": (0.0, 1.0, 2.0),
     "he_intervene": (True, False),
 }
 _NOT_POLICY = ("he_intervene",)  # RequirementConfig.intervene of he, not a PolicyConfig field

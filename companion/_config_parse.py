@@ -174,7 +174,8 @@ def _requirement(s: _Section, req: Requirement, base: Path) -> RequirementConfig
     enabled = s.boolean("enabled", True)
     thr = s.number(unit_key, 5.0, lo=0.0, lo_open=True)
     model = s.string("model", f"default:{req.value}")
-    act = s.string("action", "intervene")
+    intervene = MonitorConfig().requirement(req).intervene  # the built-in per-requirement default
+    act = s.string("action", "intervene" if intervene else "warn")
     if act not in ("intervene", "warn"):
         raise ConfigError(f"{s._k('action')}: expected 'intervene' or 'warn', found {act!r}")
     if not model.startswith("default:"):
@@ -261,6 +262,7 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
             "escalate_within_s": (0.0, None, False),
             "intervene_quantile": (0.0, 1.0, False),
             "intervene_cycles": _CYCLES,
+            "intervene_within_s": (0.0, None, False),
             "intervene_margin": (0.0, None, False),
         },
     )

@@ -76,8 +76,11 @@ class PolicyConfig:
     escalate_on_violation: bool = True  # an actual violation while warned -> CRITICAL
     # The intervention's stricter rule: "persists"/"imminent" also need this quantile's max over
     # the horizon >= 0 (0: off) for intervene_cycles consecutive cycles.
-    intervene_quantile: float = 0.0
+    # Defaults from bench.policy_sweep over 150 scenarios (rover HOLD, shipped TFTs): the q0.95
+    # forecast must breach within 2 s before the action.
+    intervene_quantile: float = 0.95
     intervene_cycles: int = 1
+    intervene_within_s: float = 2.0  # > 0: that quantile's breach within this time (s); 0: any
     intervene_margin: float = 0.0  # > 0: also |metric| >= threshold - margin (m / deg); 0: off
 
 
@@ -158,7 +161,9 @@ class MavlinkConfig:
 class MonitorConfig:
     runway: Runway = KMWH_04
     cte: RequirementConfig = RequirementConfig(Requirement.CTE, model="default:cte")
-    he: RequirementConfig = RequirementConfig(Requirement.HE, model="default:he")
+    # he warns but does not intervene by default: its forecaster's precision is too low for a
+    # stop (bench/policy_sweep.py: he-driven holds were 11 of 17 false interventions).
+    he: RequirementConfig = RequirementConfig(Requirement.HE, model="default:he", intervene=False)
     policy: PolicyConfig = PolicyConfig()
     action: ActionConfig = ActionConfig()
     control: ControlConfig = ControlConfig()

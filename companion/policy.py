@@ -12,7 +12,7 @@ Forecast says so). Then, per requirement:
   warning (the action is not re-requested every cycle);
 - the intervention is stricter than the warning: with ``intervene_quantile`` > 0, a
   "persists"/"imminent" escalation also needs that lower quantile (e.g. the median) to predict
-  the breach over the horizon, for ``intervene_cycles`` consecutive warned cycles (the q=0.995
+  the breach over the horizon (within ``intervene_within_s`` when > 0), for ``intervene_cycles`` consecutive warned cycles (the q=0.995
   warning stays early and sensitive; the action waits for agreement); with
   ``intervene_margin`` > 0 also the current |metric| within that margin of the threshold
   (requirement units). An actual violation escalates regardless;
@@ -25,6 +25,8 @@ they reset the debounce count. The end of a taxi run clears an active warning wi
 """
 
 from __future__ import annotations
+
+import numpy as np
 
 from companion.config import PolicyConfig
 from companion.decisions import (
@@ -129,7 +131,11 @@ class RequirementPolicy:
             return True
         for i, lv in enumerate(f.levels):
             if abs(lv - q) < 1e-9:
-                return bool(f.quantiles[:, i].max() >= 0.0)
+                hit = np.flatnonzero(f.quantiles[:, i] >= 0.0)
+                if hit.size == 0:
+                    return False
+                within = self.cfg.intervene_within_s
+                return within <= 0.0 or (hit[0] + 1) * f.dt_s <= within + 1e-9
         return f.predicted_violation  # level not produced (refused at start-up by check_spec)
 
     def _escalation_reason(self, t_ns: int, f: Forecast, m: Metric) -> str | None:

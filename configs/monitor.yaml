@@ -15,7 +15,7 @@ requirements:
     enabled: true
     threshold_deg: 5.0        # violation when |he| >= 5 deg
     model: "default:he"
-    action: intervene
+    action: warn              # he warns only: its forecaster is too imprecise for a stop
 
 policy:
   quantile: 0.995             # decision quantile: alarm when its max over the horizon >= 0
@@ -26,9 +26,10 @@ policy:
   escalate_after_s: 1.0       # ... when the prediction persists this long after the WARNING
   escalate_within_s: 1.0      # ... or at once when the breach is predicted this soon
   escalate_on_violation: true # ... or when a violation is actually happening while warned
-  intervene_quantile: 0.0     # stricter rule for the action: this quantile (e.g. 0.5) must also
-                              # predict the breach ("persists"/"imminent"); 0 = off
+  intervene_quantile: 0.95    # stricter rule for the action: this quantile must also predict
+                              # the breach ("persists"/"imminent"); 0 = off
   intervene_cycles: 1         # ... for this many consecutive cycles
+  intervene_within_s: 2.0     # ... with its breach within this time (s); 0 = anywhere in the horizon
   intervene_margin: 0.0       # ... and |metric| >= threshold - margin (m / deg); 0 = off
 
 action:

@@ -58,6 +58,9 @@ def _drive(p, tails, y=-3.0, t0=0):
 
 
 def _policy(**kw) -> RequirementPolicy:
+    """The timing rules alone unless a test names the intervention gate (default: q0.95 in 2 s)."""
+    kw.setdefault("intervene_quantile", 0.0)
+    kw.setdefault("intervene_within_s", 0.0)
     return RequirementPolicy(Requirement.CTE, PolicyConfig(**kw), act=True)
 
 
@@ -125,7 +128,9 @@ def test_actual_violation_while_warned_escalates():
 
 def test_warn_only_escalates_without_action():
     p = RequirementPolicy(
-        Requirement.CTE, PolicyConfig(debounce_cycles=1, escalate_within_s=5.0), act=False
+        Requirement.CTE,
+        PolicyConfig(debounce_cycles=1, escalate_within_s=5.0, intervene_quantile=0.0),
+        act=False,
     )
     alerts, actions, _ = _drive(p, [BREACH])
     assert alerts[0].severity is Severity.CRITICAL and actions == []
@@ -182,4 +187,13 @@ def test_intervention_margin_waits_until_the_metric_is_near_the_threshold():
     _, actions, _ = _drive(p, [BREACH] * 5, y=-3.0)
     assert actions == []
     _, act = p.step(5 * NS, _fc(BREACH, t=5 * NS), _m(-0.5), None)[1:]
+    assert len(act) == 1
+
+
+def test_default_intervention_needs_the_q95_breach_within_2s():
+    p = RequirementPolicy(Requirement.CTE, PolicyConfig(debounce_cycles=1), act=True)
+    # q95 column = tail - 1/3: BREACH's q95 breaches at 3 s (late), the last one's at 2 s
+    alerts, actions, _ = _drive(p, [BREACH] * 15)  # persists 1.4 s, the gate holds the action
+    assert [a.severity for a in alerts] == [Severity.WARNING] and actions == []
+    _, act = p.step(15 * NS, _fc([-1.0, 0.5, 0.9], t=15 * NS), _m(), None)[1:]
     assert len(act) == 1
