@@ -109,9 +109,7 @@ class LinkTransport:
         self.commands_sent = 0
 
     def send_statustext(self, severity: int, text: str, t_ns: int) -> None:
-        from mavlink_io.statustext import Severity as MavSeverity
-
-        for pkt in self._texts.packets(text, MavSeverity(int(severity))):
+        for pkt in self._texts.packets(text, Severity(int(severity))):
             self.link.send(pkt)
         self.texts_sent += 1
 

@@ -12,11 +12,14 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from enum import Enum, IntEnum
+from enum import Enum
 
 import numpy as np
 
 from companion.scenario import CloudCover, PeriodOfDay, Scenario
+
+# MAV_SEVERITY has one definition, with the protocol; the core re-exports it (pure: no pymavlink).
+from mavlink_io.statustext import Severity
 
 
 class Requirement(Enum):
@@ -47,19 +50,6 @@ class Requirement(Enum):
     def target(self) -> str:
         """The model target column: ``y_cte_m`` or ``y_he_deg``."""
         return "y_cte_m" if self is Requirement.CTE else "y_he_deg"
-
-
-class Severity(IntEnum):
-    """MAV_SEVERITY values, as sent in STATUSTEXT (lower is more severe)."""
-
-    EMERGENCY = 0
-    ALERT = 1
-    CRITICAL = 2
-    ERROR = 3
-    WARNING = 4
-    NOTICE = 5
-    INFO = 6
-    DEBUG = 7
 
 
 class AlertKind(Enum):
