@@ -190,6 +190,21 @@ def evaluate(
     return out
 
 
+def bench_setup(args):
+    """The config (``--config``, ``--profile`` with its default action) and its forecasters:
+    (MonitorConfig, {Requirement: Forecaster}, model names). Shared with bench/policy_sweep.py."""
+    from companion.app import load_forecasters
+    from companion.config import DEFAULT_ACTION, ActionConfig, default_config, load_config
+    from mavlink_io.profiles import AutopilotProfile
+
+    cfg = load_config(args.config) if args.config else default_config()
+    if args.profile:
+        prof = AutopilotProfile(args.profile)
+        cfg = dataclasses.replace(cfg, action=ActionConfig(prof, DEFAULT_ACTION[prof]))
+    fc, names = load_forecasters(cfg, args.test_forecaster)
+    return cfg, fc, names
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m bench.closed_loop", description=__doc__.split("\n")[0]
@@ -243,15 +258,7 @@ def main(argv=None) -> int:
     import torch
 
     torch.set_num_threads(1)
-    from companion.app import load_forecasters
-    from companion.config import DEFAULT_ACTION, ActionConfig, default_config, load_config
-    from mavlink_io.profiles import AutopilotProfile
-
-    cfg = load_config(args.config) if args.config else default_config()
-    if args.profile:
-        prof = AutopilotProfile(args.profile)
-        cfg = dataclasses.replace(cfg, action=ActionConfig(prof, DEFAULT_ACTION[prof]))
-    fc, names = load_forecasters(cfg, args.test_forecaster)
+    cfg, fc, names = bench_setup(args)
     t0 = time.perf_counter()
     limit = args.start_limit or None
     recs: list = []

@@ -251,16 +251,9 @@ def main(argv=None) -> int:
     from tqdm import tqdm
 
     torch.set_num_threads(1)
-    from bench.closed_loop import scenarios_for
-    from companion.app import load_forecasters
-    from companion.config import DEFAULT_ACTION, ActionConfig, default_config, load_config
-    from mavlink_io.profiles import AutopilotProfile
+    from bench.closed_loop import bench_setup, scenarios_for
 
-    cfg = load_config(args.config) if args.config else default_config()
-    if args.profile:
-        prof = AutopilotProfile(args.profile)
-        cfg = dataclasses.replace(cfg, action=ActionConfig(prof, DEFAULT_ACTION[prof]))
-    fc, names = load_forecasters(cfg, args.test_forecaster)
+    cfg, fc, names = bench_setup(args)
     t0 = time.perf_counter()
     if args.recordings:
         import pickle
