@@ -33,6 +33,22 @@ def _gcs(port: int):
     return sdk
 
 
+def _emulator_args(p_comp: int, p_gcs: int) -> tuple[str, ...]:
+    """The emulator both tests run: companion link, a MAVSDK ground-station link, 40 s real time."""
+    return (
+        "--conn",
+        f"udpout:127.0.0.1:{p_comp}",
+        "--gcs",
+        f"udpout:127.0.0.1:{p_gcs}",
+        "--seed",
+        "3",
+        "--speedup",
+        "1",
+        "--duration",
+        "40",
+    )
+
+
 def test_mavsdk_reads_the_emulators_position_and_heading():
     p_comp, p_gcs = free_udp_port(), free_udp_port()
     comp = Companion(p_comp)
@@ -40,18 +56,7 @@ def test_mavsdk_reads_the_emulators_position_and_heading():
     lock = threading.Lock()
     latest: dict[str, object] = {}
     try:
-        with emulator_process(
-            "--conn",
-            f"udpout:127.0.0.1:{p_comp}",
-            "--gcs",
-            f"udpout:127.0.0.1:{p_gcs}",
-            "--seed",
-            "3",
-            "--speedup",
-            "1",
-            "--duration",
-            "40",
-        ) as proc:
+        with emulator_process(*_emulator_args(p_comp, p_gcs)) as proc:
             system = sdk.first_autopilot(10.0)
             assert system is not None, "MAVSDK saw no autopilot heartbeat from the emulator"
             assert system.get_system_id() == 1
@@ -104,18 +109,7 @@ def test_mavsdk_ground_station_receives_the_companions_statustext():
         ),
     ]
     try:
-        with emulator_process(
-            "--conn",
-            f"udpout:127.0.0.1:{p_comp}",
-            "--gcs",
-            f"udpout:127.0.0.1:{p_gcs}",
-            "--seed",
-            "3",
-            "--speedup",
-            "1",
-            "--duration",
-            "40",
-        ) as proc:
+        with emulator_process(*_emulator_args(p_comp, p_gcs)) as proc:
             system = sdk.first_autopilot(10.0)
             assert system is not None
             tel = Telemetry(system)
