@@ -93,7 +93,7 @@ def _live_cpu_share(seconds: float, test_forecaster: bool, config: str | None):
     emu = None
     try:
         # Start measuring once the monitor is up and has forecast (imports and model loading,
-        # TorchScript tracing included, are start-up, not the 10 Hz steady state).
+        # building the optimised paths included, are start-up, not the 10 Hz steady state).
         end = time.monotonic() + 60
         while time.monotonic() < end and "START: listening" not in mon.stdout.readline():
             pass
@@ -136,7 +136,9 @@ def main(argv=None) -> int:
     import psutil
     import torch
 
-    torch.set_num_threads(1)
+    from models.runtime import set_threads
+
+    set_threads(1)
     from companion.app import load_forecasters
     from companion.config import default_config, load_config
     from companion.core import MonitorCore

@@ -10,7 +10,8 @@ prints one JSON object keyed by model name (``tft``, ``mqcnn``, ``seq2seq``, ``d
 resident memory of the measuring process above its post-import level, MiB) and ``n`` calls;
 ``cpu_p50_ms`` / ``cpu_p99_ms`` are the same calls in thread CPU time (preemption left out: on
 a shared, loaded machine the wall-clock p99 is mostly other processes' time slices).
-Our models are measured through ``Forecaster.predict`` (normalisation, TorchScript, output
+Our models are measured through ``Forecaster.predict`` (normalisation, the optimised path (the
+TFT's NumPy engine, TorchScript for the others), output
 de-normalisation included) at the study's sizes (TFT state 160, 4 heads; h = 3, cm = 3) with
 untrained weights (latency does not depend on their values). ``tft`` uses the static-context
 cache the live monitor gets for free within an episode; ``p50_ms_no_cache`` / ``p99_ms_no_cache``
@@ -38,7 +39,9 @@ K, H = 9, 3
 def _one_thread() -> None:
     import torch
 
-    torch.set_num_threads(1)
+    from models.runtime import set_threads
+
+    set_threads(1)
     with contextlib.suppress(RuntimeError):
         torch.set_num_interop_threads(1)
 

@@ -247,10 +247,11 @@ def main(argv=None) -> int:
     )
     args = p.parse_args(argv)
 
-    import torch
     from tqdm import tqdm
 
-    torch.set_num_threads(1)
+    from models.runtime import set_threads
+
+    set_threads(1)
     from bench.closed_loop import bench_setup, scenarios_for
 
     cfg, fc, names = bench_setup(args)

@@ -55,7 +55,9 @@ def main(argv=None) -> int:
 
     import torch
 
-    torch.set_num_threads(1)
+    from models.runtime import set_threads
+
+    set_threads(1)
     from companion.config import default_config
     from replay.driver import replay_file
     from replay.sources import make_source

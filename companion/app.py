@@ -320,8 +320,9 @@ class LiveMonitor:
 
 def warm_up(forecasters: Mapping[Requirement, Forecaster], calls: int = 3) -> None:
     """Run each forecaster on a neutral window ``calls`` times before the loop starts: the
-    first calls of a TorchScript model profile and optimise the graph (~100 ms each), which
-    must not land on the first live control cycles."""
+    first calls of a TorchScript model profile and optimise the graph (~100 ms each) and the
+    first NumPy engine call touches its weights and buffers, none of which may land on the
+    first live control cycles."""
     import numpy as np
 
     from models.api import Window

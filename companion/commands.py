@@ -164,9 +164,9 @@ def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
 
     cfg = _load_config(args.live_config)
     if not args.live_test_forecaster:
-        import torch
+        from models.runtime import set_threads
 
-        torch.set_num_threads(max(1, args.live_threads))
+        set_threads(args.live_threads)
     forecasters, names = load_forecasters(cfg, args.live_test_forecaster)
     opts = LiveOptions(
         conn=args.live_conn,
@@ -222,11 +222,11 @@ def _demo(args: argparse.Namespace) -> int:
 
     cfg = _load_config(args.config)
     if not args.test_forecaster:
-        import torch
+        from models.runtime import set_threads
 
         # One thread: torch's default (all cores) oversubscribes a shared CPU, and a forecast
         # that takes longer than dt / speed-up breaks the monitor's windows.
-        torch.set_num_threads(1)
+        set_threads(1)
     opts = DemoOptions(
         seed=args.seed,
         speedup=args.speedup,

@@ -1,5 +1,9 @@
 """The Forecaster implementation shared by all four kinds: normalisation, eager and optimised
-(TorchScript, frozen) inference, the static-context cache and DeepAR's noise.
+inference, the static-context cache and DeepAR's noise.
+
+The optimised path is TorchScript (traced, frozen) for MQ-CNN, Seq2Seq and DeepAR, and the NumPy
+engine (models.tft.engine) for the TFT, whose static contexts are computed once per episode.
+Either is checked against eager mode when it is built.
 
 Inference runs under ``torch.inference_mode``; the single-window path writes into preallocated
 input tensors so the live loop does not allocate per tick beyond the returned array.
@@ -20,6 +24,16 @@ from models.windowing import Normalizer
 MAX_SAMPLE_ROWS = 1 << 18
 # largest |optimised - eager| accepted when the traced module is built (normalised units)
 TRACE_TOL = 1e-5
+
+
+def set_threads(n: int) -> None:
+    """Use ``n`` threads for the forecasters' maths: torch's intra-op pool and NumPy's BLAS
+    (OpenBLAS would otherwise start one busy-waiting thread per core for the TFT engine's
+    larger products). The live monitor, the demo, replay and the benchmarks call it with 1."""
+    from threadpoolctl import threadpool_limits
+
+    torch.set_num_threads(max(1, n))
+    threadpool_limits(limits=max(1, n), user_api="blas")
 
 
 class TorchForecaster:
@@ -81,8 +95,15 @@ class TorchForecaster:
         self._static_std_np = self._static_std.numpy()
         self._ctx_key: bytes | None = None
         self._ctx: torch.Tensor | None = None
-        self.optimised = None
-        if optimised:
+        # the TFT's engine reads one (1, k, 1 + P) array: y, then the past reals
+        self._np_x = np.zeros((1, k, 1 + p), np.float32)
+        self._x_mean = np.array([n.y_mean, *n.past_mean], np.float32)
+        self._x_std = np.array([n.y_std, *n.past_std], np.float32)
+        self.optimised = None  # TorchScript module (not the TFT)
+        self.engine = None  # models.tft.engine.TFTEngine (the TFT)
+        if optimised and self._split:
+            self.engine = self._build_engine()
+        elif optimised:
             self.optimised = self._trace()
 
     # -- inputs -------------------------------------------------------------------------
@@ -109,6 +130,27 @@ class TorchForecaster:
             inputs = {**inputs, "noise": self._noise(inputs["y_past"].shape[0])}
         return tuple(inputs[name] for name in self._names)
 
+    def _build_engine(self):
+        """The TFT's NumPy engine, checked against eager mode on example inputs once."""
+        from models.layers import dummy_inputs
+        from models.tft.engine import TFTEngine
+
+        engine = TFTEngine(self.module)
+        example = dummy_inputs(self.module.describe_inputs(), 2)
+        with torch.inference_mode():
+            want = self.module(*example).numpy()
+            got = self._engine_run(engine, *example)
+        err = float(np.abs(got - want).max())
+        if not err <= TRACE_TOL:  # not an ArtifactError: a program bug, not a bad file
+            raise RuntimeError(f"optimised {self.kind} differs from eager by {err:.3g}")
+        return engine
+
+    def _engine_run(self, engine, y_past, past_real, static_cat, static_real) -> np.ndarray:
+        """Normalised tensors -> (B, h, Q) normalised quantiles through the engine."""
+        ctx = engine.static_contexts(static_cat.numpy(), static_real.numpy())
+        x = np.concatenate([y_past.numpy()[..., None], past_real.numpy()], -1)
+        return engine.temporal(x, ctx)
+
     def _trace(self):
         """Trace and freeze the module; the result is checked against eager mode once.
 
@@ -126,25 +168,7 @@ class TorchForecaster:
             # shape checks inside nn.RNN are constant for fixed feature sizes; not a problem
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
             warnings.simplefilter("ignore", DeprecationWarning)  # trace: still the right tool here
-            if self._split:
-                ctx = self.module.static_contexts(example[2], example[3])
-                traced = torch.jit.trace_module(
-                    self.module,
-                    {
-                        "forward": example,
-                        "static_contexts": (example[2], example[3]),
-                        "temporal": (example[0], example[1], ctx),
-                    },
-                    check_trace=False,
-                )
-                methods = ["static_contexts", "temporal"]
-                frozen = torch.jit.freeze(traced, preserved_attrs=methods)
-                # its frozen-linear pass stores weights pre-transposed for a plain matmul,
-                # faster here than the (out, in) linear kernel (~5 % of a TFT forecast, 0.03 s
-                # to build); only the TFT: it would also move convolutions to oneDNN
-                frozen = torch.jit.optimize_for_inference(frozen, other_methods=methods)
-            else:
-                frozen = torch.jit.freeze(torch.jit.trace(self.module, example, check_trace=False))
+            frozen = torch.jit.freeze(torch.jit.trace(self.module, example, check_trace=False))
             err = float((frozen(*example) - self.module(*example)).abs().max())
             if not err <= TRACE_TOL:  # not an ArtifactError: a program bug, not a bad file
                 raise RuntimeError(f"optimised {self.kind} differs from eager by {err:.3g}")
@@ -171,6 +195,13 @@ class TorchForecaster:
         with torch.inference_mode():
             inputs = self._normalise(batch)
             b = inputs["y_past"].shape[0]
+            if self.engine is not None:
+                names = ("y_past", "past_real", "static_cat", "static_real")
+                outs = [
+                    self._engine_run(self.engine, *(inputs[n][i : i + chunk] for n in names))
+                    for i in range(0, b, chunk)
+                ]
+                return np.concatenate(outs, 0) * self._y_std32 + self._y_mean32
             outs = [
                 self._run(fn, {k: v[i : i + chunk] for k, v in inputs.items()})
                 for i in range(0, b, chunk)
@@ -184,6 +215,8 @@ class TorchForecaster:
 
     def predict(self, window: Window) -> np.ndarray:
         """(h, Q) quantiles in target units for one raw window (the live hot path)."""
+        if self.engine is not None:
+            return self._predict_engine(window)
         one = self._one
         y, past = self._np_y, self._np_past
         np.copyto(y, window.y_past, casting="same_kind")
@@ -192,22 +225,30 @@ class TorchForecaster:
         np.copyto(past, window.past_real, casting="same_kind")
         np.subtract(past, self._past_mean_np, out=past)
         np.divide(past, self._past_std_np, out=past)
-        cat, real = window.static_cat, window.static_real
         with torch.inference_mode():
-            if self._split and self.optimised is not None:
-                key = np.asarray(cat).tobytes() + np.asarray(real).tobytes()
-                if key != self._ctx_key:  # static covariates are fixed within an episode
-                    self._set_static(cat, real)
-                    self._ctx = self.optimised.static_contexts(
-                        one["static_cat"], one["static_real"]
-                    )
-                    self._ctx_key = key
-                out = self.optimised.temporal(one["y_past"], one["past_real"], self._ctx)
-            else:
-                self._set_static(cat, real)
-                fn = self.optimised if self.optimised is not None else self.module
-                out = fn(*self._args(one))
+            self._set_static(window.static_cat, window.static_real)
+            fn = self.optimised if self.optimised is not None else self.module
+            out = fn(*self._args(one))
         return out.numpy()[0] * self._y_std32 + self._y_mean32
+
+    def _predict_engine(self, window: Window) -> np.ndarray:
+        """The TFT: static contexts cached per episode (its covariates do not change while
+        taxiing), the temporal part through the NumPy engine."""
+        x = self._np_x
+        np.copyto(x[0, :, 0], window.y_past, casting="same_kind")
+        np.copyto(x[0, :, 1:], window.past_real, casting="same_kind")
+        np.subtract(x, self._x_mean, out=x)
+        np.divide(x, self._x_std, out=x)
+        cat, real = window.static_cat, window.static_real
+        key = np.asarray(cat).tobytes() + np.asarray(real).tobytes()
+        if key != self._ctx_key:
+            self._set_static(cat, real)
+            self._ctx = self.engine.static_contexts(self._np_cat[None], self._np_sreal[None])
+            self._ctx_key = key
+        out = self.engine.temporal(x, self._ctx)[0]
+        out *= self._y_std32
+        out += self._y_mean32
+        return out
 
     def _set_static(self, cat, real) -> None:
         np.copyto(self._np_cat, cat, casting="unsafe")

@@ -65,9 +65,10 @@ def _replay(args: argparse.Namespace) -> int:
     cfg = replay_config(args.config, args.quantile)
     specs = list(args.model or ()) + [cfg.requirement(r).model for r in cfg.enabled_requirements]
     if any(not s.startswith("analytic:") for s in specs):
-        import torch  # before loading: model loading is slow with oversubscribed threads too
+        # before loading: model loading is slow with oversubscribed threads too
+        from models.runtime import set_threads
 
-        torch.set_num_threads(max(1, args.threads))
+        set_threads(args.threads)
     forecasters = load_forecasters(cfg, args.model)
     summary = run_replay(
         args.files, cfg, forecasters, report=args.report, speed=args.speed, progress=args.progress

@@ -11,6 +11,7 @@ as one grouped GRN (weights (G, in, out)), never as a Python loop over variables
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import torch
 import torch.nn.functional as F
@@ -138,6 +139,16 @@ class VariableSelection(nn.Module):
         return (processed * w.unsqueeze(-1)).sum(-2)
 
 
+class FoldedSelection(NamedTuple):
+    """Weights-only terms of ``RealVariableSelection`` (V variables, T steps, state d)."""
+
+    a_sel: torch.Tensor  # (V, d): each variable's share of the selection GRN's first layer
+    a_skip: torch.Tensor  # (V, V): ... and of its skip
+    const_out: torch.Tensor  # (n_const, T, d): the constant variables' GRN outputs
+    const_sel: torch.Tensor  # (T, d): first-layer terms of the constants, biases included
+    const_skip: torch.Tensor  # (T, V): skip terms of the constants, biases included
+
+
 class RealVariableSelection(nn.Module):
     """Variable selection over V real scalars whose first ``n_const`` variables are the same for
     every window (e.g. relative time, shape (T, n_const)), written in folded form.
@@ -166,16 +177,12 @@ class RealVariableSelection(nn.Module):
         self.sel_skip = GroupedLinear(n_vars, d, n_vars)
         self.sel_norm = nn.LayerNorm(n_vars)
 
-    def forward(self, x: torch.Tensor, const: torch.Tensor, ctx_proj: torch.Tensor) -> torch.Tensor:
-        """``ctx_proj`` (B, 1, d) is ``self.sel_ctx(context)``, cached per episode by the caller.
-
-        The data variables' GRNs run variables-first, (V - n_const, B T, d), so each grouped
-        layer is one ``baddbmm`` with no layout copies.
-        """
-        nc, d = self.n_const, self.d
+    def folded_constants(self, const: torch.Tensor) -> FoldedSelection:
+        """The weights-only terms for constant inputs ``const`` (T, n_const) (constants once
+        TorchScript freezes the module; models.tft.engine reads them too)."""
+        nc = self.n_const
         w_pre, w_xi = self.emb.w[0], self.emb.w[1]  # (V, d)
         b_pre, b_xi = self.emb.b[0], self.emb.b[1]
-        # weights-only terms (constants once frozen)
         a_sel = torch.einsum("vi,vio->vo", w_xi, self.sel_fc2.weight)  # (V, d)
         c_sel = torch.einsum("vi,vio->o", b_xi, self.sel_fc2.weight) + self.sel_fc2.bias.sum(0)
         a_skip = torch.einsum("vi,vio->vo", w_xi, self.sel_skip.weight)  # (V, V)
@@ -189,6 +196,18 @@ class RealVariableSelection(nn.Module):
         )  # (nc, T, d)
         const_sel = const @ a_sel[:nc] + c_sel  # (T, d)
         const_skip = const @ a_skip[:nc] + c_skip  # (T, V)
+        return FoldedSelection(a_sel, a_skip, const_out, const_sel, const_skip)
+
+    def forward(self, x: torch.Tensor, const: torch.Tensor, ctx_proj: torch.Tensor) -> torch.Tensor:
+        """``ctx_proj`` (B, 1, d) is ``self.sel_ctx(context)``, cached per episode by the caller.
+
+        The data variables' GRNs run variables-first, (V - n_const, B T, d), so each grouped
+        layer is one ``baddbmm`` with no layout copies.
+        """
+        nc, d = self.n_const, self.d
+        w_pre, w_xi = self.emb.w[0], self.emb.w[1]  # (V, d)
+        b_pre, b_xi = self.emb.b[0], self.emb.b[1]
+        a_sel, a_skip, const_out, const_sel, const_skip = self.folded_constants(const)
         # data-dependent terms
         b, n_t = x.shape[0], x.shape[1]
         xg = x.reshape(b * n_t, self.n_vars - nc).t().unsqueeze(-1)  # (V - nc, B T, 1)

@@ -8,10 +8,10 @@ feeds four static context vectors (selection, enrichment, LSTM h0 and c0).
 The forward pass is split in two so the runtime can cache the static part for an episode (its
 covariates do not change while taxiing): ``static_contexts`` then ``temporal``. Attention
 queries are computed for the h decoder positions only; the decoder's variable selection depends
-on nothing but weights, so TorchScript freezing folds it to a constant. Inference uses exact
-reparametrisations whose weights-only parts freezing folds as well (static selection from a
-category table, see models.tft.static; attention output and gate maps multiplied into one);
-training runs the same function in its plain form.
+on nothing but weights. Eval mode uses exact reparametrisations with weights-only parts (static
+selection from a category table, see models.tft.static; attention output and gate maps
+multiplied into one); training runs the same function in its plain form. The optimised path
+(models.tft.engine, NumPy) computes all weights-only parts once at load.
 
 Shapes: B batch, k context, h horizon, T = k + h, d state size, H heads, Q quantiles.
 """

@@ -12,6 +12,8 @@ in training, where dropout sits inside the per-variable GRNs.
 
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import torch
 import torch.nn.functional as F
 
@@ -41,6 +43,37 @@ def _category_table(
     )
 
 
+class StaticConstants(NamedTuple):
+    """Weights-only terms of the folded static selection (N table rows, S reals, V variables)."""
+
+    table: torch.Tensor  # (N, d + V + d): per row its first-layer term, skip term, GRN output
+    a2: torch.Tensor  # (S, d): the reals' first-layer terms
+    c2: torch.Tensor  # (d,): first-layer bias terms
+    ask: torch.Tensor  # (S, V): the reals' skip terms
+    csk: torch.Tensor  # (V,): skip bias terms
+
+
+def static_constants(
+    vsn: VariableSelection,
+    cat_emb: CategoryEmbedding,
+    real_emb: RealEmbedding,
+    groups: torch.Tensor,
+    n_cat: int,
+) -> StaticConstants:
+    """The weights-only part of ``static_selection`` (models.tft.engine reads it too)."""
+    d, sel = cat_emb.d, vsn.select
+    n_vars = sel.skip.weight.shape[0]
+    table = _category_table(vsn, cat_emb, groups)
+    w2 = sel.fc2.weight.view(d, n_vars, d)[:, n_cat:]  # (d_out, S, d_in)
+    wsk = sel.skip.weight.view(n_vars, n_vars, d)[:, n_cat:]  # (V, S, d_in)
+    w_xi, b_xi = real_emb.w[1], real_emb.b[1]
+    a2 = torch.einsum("vi,ovi->vo", w_xi, w2)
+    c2 = torch.einsum("vi,ovi->o", b_xi, w2) + sel.fc2.bias
+    ask = torch.einsum("vi,wvi->vw", w_xi, wsk)
+    csk = torch.einsum("vi,wvi->w", b_xi, wsk) + sel.skip.bias
+    return StaticConstants(table, a2, c2, ask, csk)
+
+
 def static_selection(
     vsn: VariableSelection,
     cat_emb: CategoryEmbedding,
@@ -56,14 +89,8 @@ def static_selection(
     weights-only slices below out of TorchScript's constant folding)."""
     d, sel = cat_emb.d, vsn.select
     n_vars = sel.skip.weight.shape[0]
-    table = _category_table(vsn, cat_emb, groups)  # weights only
-    w2 = sel.fc2.weight.view(d, n_vars, d)[:, n_cat:]  # (d_out, S, d_in)
-    wsk = sel.skip.weight.view(n_vars, n_vars, d)[:, n_cat:]  # (V, S, d_in)
+    table, a2, c2, ask, csk = static_constants(vsn, cat_emb, real_emb, groups, n_cat)
     w_pre, w_xi, b_pre, b_xi = real_emb.w[0], real_emb.w[1], real_emb.b[0], real_emb.b[1]
-    a2 = torch.einsum("vi,ovi->vo", w_xi, w2)  # (S, d): reals' first-layer terms
-    c2 = torch.einsum("vi,ovi->o", b_xi, w2) + sel.fc2.bias
-    ask = torch.einsum("vi,wvi->vw", w_xi, wsk)  # (S, V)
-    csk = torch.einsum("vi,wvi->w", b_xi, wsk) + sel.skip.bias
     e = F.embedding(codes + cat_emb.offsets, table)  # (B, C, d + V + d)
     s = e[..., :d].sum(1) + reals @ a2 + c2  # (B, d): the selection GRN's first layer
     s = sel.gate(sel.drop(sel.fc1(F.elu(s))))

@@ -1,0 +1,394 @@
+"""The TFT's temporal forward pass in NumPy: the optimised single-window path of the monitor.
+
+Why not TorchScript: at batch size 1 the forward is about 200 small operations. A frozen
+TorchScript graph pays 1.5 to 3 us of dispatch per operation, and this build's MKL takes about
+twice as long as NumPy's OpenBLAS for the (1..12) x 160 matrix products (measured: 10 vs 4.8 us
+for (1, 160) @ (160, 640)); NumPy's per-operation cost is 0.5 to 1 us. The engine computes exactly
+``TFTModule.temporal`` in eval mode (dropout off), with weights-only algebra done once here:
+
+- every GRN's ``fc1`` and ``gate`` are affine maps with nothing between them (Lim et al.'s GRN
+  applies ELU before ``fc1`` only), so they are multiplied into one (d -> 2d) map;
+- the sigmoid halves of GLU gates and all LSTM gates run as ``tanh(z / 2)``, the scale folded
+  into their weights (exact: a power of two);
+- the encoder's constant variable (relative time), the decoder's whole input path and the
+  attention output maps are weights-only and computed here once.
+
+The static contexts (fixed within an episode) still come from the torch module; the runtime
+caches them. ``TorchForecaster`` checks this engine against eager mode when it is built.
+
+Shapes: B batch, k context, h horizon, T = k + h, d state, G data variables, Q quantiles.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import torch
+
+from models.tft.blocks import GRN, GroupedGRNTail, LSTMLayer
+from models.tft.static import static_constants
+
+_F32 = np.float32
+_HALF = np.float32(0.5)
+
+
+def _np(t: torch.Tensor) -> np.ndarray:
+    return np.ascontiguousarray(t.detach().to(torch.float32).numpy())
+
+
+def _glu_weights(w: torch.Tensor, b: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+    """An (in, 2o) map followed by GLU -> the same map halved, for ``_glu``."""
+    return _np(w * 0.5), _np(b * 0.5)
+
+
+def _grn_tail_weights(fc1_w, fc1_b, gate_w, gate_b) -> tuple[np.ndarray, np.ndarray]:
+    """fc1 then gate (both (in, out) layout, optional leading group axis) as one GLU map."""
+    w = fc1_w @ gate_w
+    b = (fc1_b.unsqueeze(-2) @ gate_w).squeeze(-2) + gate_b
+    return _glu_weights(w, b)
+
+
+def _linear_t(lin: torch.nn.Linear) -> tuple[np.ndarray, np.ndarray]:
+    """nn.Linear -> (in, out) weight and bias."""
+    return _np(lin.weight.t()), _np(lin.bias)
+
+
+class _LN:
+    """LayerNorm over the last axis (biased variance, eps inside the root, as torch); the two
+    means are matrix-vector products (cheaper than ``np.add.reduce`` at these sizes)."""
+
+    def __init__(self, weight: torch.Tensor, bias: torch.Tensor, eps: float) -> None:
+        self.g, self.b = _np(weight), _np(bias)
+        d = weight.shape[-1]
+        self.mean = np.full((d, 1), 1.0 / d, _F32)
+        self.eps = _F32(eps)
+
+    def __call__(self, x: np.ndarray, affine: bool = True) -> np.ndarray:
+        xc = x - x @ self.mean
+        var = (xc * xc) @ self.mean
+        var += self.eps
+        np.sqrt(var, out=var)
+        xc /= var
+        if affine:
+            xc *= self.g
+            xc += self.b
+        return xc
+
+
+def _glu(z: np.ndarray, half: int) -> np.ndarray:
+    """torch's GLU (value half first, gate half second) of a pre-halved map's output (see
+    ``_glu_weights``): value * sigmoid(gate) = (value / 2) * (1 + tanh(gate / 2))."""
+    g = np.tanh(z[..., half:])
+    g += 1.0
+    g *= z[..., :half]
+    return g
+
+
+def _elu(x: np.ndarray) -> np.ndarray:
+    return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
+
+
+class _GRN:
+    """A context-free or pre-projected-context GRN with identity skip (d -> d)."""
+
+    def __init__(self, grn: GRN) -> None:
+        assert grn.skip is None, "engine GRNs have d_in == d_out"
+        self.w2, self.b2 = _linear_t(grn.fc2)
+        self.w, self.b = _grn_tail_weights(
+            grn.fc1.weight.t(), grn.fc1.bias, grn.gate.weight.t(), grn.gate.bias
+        )
+        self.norm = _LN(grn.norm.weight, grn.norm.bias, grn.norm.eps)
+        self.d = self.w2.shape[1]
+
+    def __call__(self, a: np.ndarray, ctx: np.ndarray | None = None) -> np.ndarray:
+        x = a @ self.w2
+        x += self.b2
+        if ctx is not None:
+            x += ctx
+        z = _elu(x) @ self.w
+        z += self.b
+        y = _glu(z, self.d)
+        y += a
+        return self.norm(y)
+
+
+class _GroupedTail:
+    """GroupedGRNTail restricted to groups g0..g1-1, variables first:
+    (pre (G, N, d), skip (G or 1, N, d)) -> LayerNorm_g(skip + GLU(W ELU(pre))) (G, N, d)."""
+
+    def __init__(self, tail: GroupedGRNTail, g0: int, g1: int) -> None:
+        sl = slice(g0, g1)
+        self.w, b = _grn_tail_weights(
+            tail.fc1.weight[sl], tail.fc1.bias[sl], tail.gate.weight[sl], tail.gate.bias[sl]
+        )
+        self.b = b[:, None, :]
+        self.g, self.beta = _np(tail.gamma[sl, None]), _np(tail.beta[sl, None])
+        self.mean = np.full((tail.d, 1), 1.0 / tail.d, _F32)
+        self.d, self.eps = tail.d, _F32(1e-5)  # F.layer_norm's default
+
+    def __call__(self, pre: np.ndarray, skip: np.ndarray) -> np.ndarray:
+        z = np.matmul(_elu(pre), self.w)
+        z += self.b
+        y = _glu(z, self.d)
+        y += skip
+        y -= y @ self.mean
+        var = (y * y) @ self.mean
+        var += self.eps
+        np.sqrt(var, out=var)
+        y /= var
+        y *= self.g
+        y += self.beta
+        return y
+
+
+def _gates_oifg(t: torch.Tensor) -> torch.Tensor:
+    """LSTMLayer's gate columns (..., 4d) in order i, f, g, o -> o, i, f, g."""
+    i, f, g, o = t.chunk(4, -1)
+    return torch.cat([o, i, f, g], -1)
+
+
+class _LSTM:
+    """LSTMLayer's recurrence with gates reordered o, i, f, g (sigmoids contiguous) and one tanh
+    of the pre-halved pre-activation: sigmoid(z) = (1 + tanh(z / 2)) / 2 and the cell candidate
+    is tanh(z_g / 2) already (see LSTMLayer). The cell state sits after g in one buffer so that
+    [i, f] * [g, c] is one multiply."""
+
+    def __init__(self, layer: LSTMLayer) -> None:
+        self.w_ih, self.bias = (
+            _np(_gates_oifg(layer.w_ih * 0.5)),
+            _np(_gates_oifg(layer.bias * 0.5)),
+        )
+        self.w_hh = _np(_gates_oifg(layer.w_hh * 0.5))
+        self.d = self.w_hh.shape[0]
+
+    def project(self, x: np.ndarray) -> np.ndarray:
+        xp = x @ self.w_ih
+        xp += self.bias
+        return xp
+
+    def run(self, xp: np.ndarray, h: np.ndarray, c: np.ndarray, out: np.ndarray) -> np.ndarray:
+        """xp (B, n, 4d) projected inputs; h, c (B, d) initial state; writes each step's h into
+        ``out[:, t]`` (B, n, d) and returns the final cell state (the final h is out[:, -1])."""
+        d, b = self.d, h.shape[0]
+        z = np.empty((b, 5 * d), _F32)  # o, i, f, g, c
+        z[:, 4 * d :] = c
+        pre, sig, o = z[:, : 4 * d], z[:, : 3 * d], z[:, :d]
+        i_f, g_c, cell = z[:, d : 3 * d], z[:, 3 * d :], z[:, 4 * d :]
+        prod = np.empty((b, 2 * d), _F32)
+        ig, fc = prod[:, :d], prod[:, d:]
+        th = np.empty((b, d), _F32)
+        mm = np.dot if b == 1 else np.matmul  # np.dot wants a contiguous ``out``
+        half, w_hh = _HALF, self.w_hh
+        for t in range(xp.shape[1]):
+            mm(h, w_hh, out=pre)
+            pre += xp[:, t]
+            np.tanh(pre, out=pre)
+            sig *= half
+            sig += half
+            np.multiply(i_f, g_c, out=prod)  # [i g, f c]
+            np.add(ig, fc, out=cell)
+            np.tanh(cell, out=th)
+            h = out[:, t]
+            np.multiply(o, th, out=h)
+        return cell.copy()
+
+
+class TFTEngine:
+    """``temporal(x (B, k, G), ctx (B, 4, d)) -> (B, h, Q)`` in normalised units, where x holds
+    the encoder's data variables in the module's order (y, then the past reals) and ctx is
+    ``TFTModule.static_contexts``. Equal to the module's ``temporal`` within float rounding."""
+
+    def __init__(self, module) -> None:
+        m = module
+        with torch.no_grad():
+            self._init(m)
+
+    def _init(self, m) -> None:
+        self.k, self.h, self.d, self.heads, self.dk = m.k, m.h, m.d, m.heads, m.dk
+        self._module = m
+        self._init_static(m)
+        k = m.k
+        enc = m.enc_vsn
+        nc = enc.n_const
+        rel = m.rel_time
+        c = enc.folded_constants(rel[:k].unsqueeze(-1))
+        self.nc = nc
+        # data variables' embeddings (G, d) and their grouped GRN tails
+        self.w_pre, self.b_pre = _np(enc.emb.w[0][nc:]), _np(enc.emb.b[0][nc:])
+        self.w_xi, self.b_xi = _np(enc.emb.w[1][nc:]), _np(enc.emb.b[1][nc:])
+        self.var_grn = _GroupedTail(enc.var_grn, nc, enc.n_vars)
+        # selection GRN: one map for its first layer and skip, then fc1 * gate
+        self.sel_a = _np(torch.cat([c.a_sel[nc:], c.a_skip[nc:]], 1))  # (G, d + V)
+        self.sel_const = _np(c.const_sel)  # (k, d), + the per-episode context
+        self.skip_const = _np(c.const_skip)  # (k, V)
+        self.sel_w, self.sel_b = _grn_tail_weights(
+            enc.sel_fc1.weight.t(), enc.sel_fc1.bias, enc.sel_gate.weight.t(), enc.sel_gate.bias
+        )
+        self.n_vars = enc.n_vars
+        self.sel_norm = _LN(enc.sel_norm.weight, enc.sel_norm.bias, enc.sel_norm.eps)
+        self.const_out = _np(c.const_out.transpose(0, 1))  # (k, nc, d)
+        # LSTMs; the decoder's input is weights only
+        self.encoder, self.decoder = _LSTM(m.encoder), _LSTM(m.decoder)
+        dpre, dxi = m.dec_emb(rel[k:].unsqueeze(-1))
+        dec_const = m.dec_vsn(dpre, dxi)  # (h, d)
+        self.dec_const = _np(dec_const)
+        self.dec_xp = self.decoder.project(self.dec_const)  # (h, 4d)
+        self.lstm_w, self.lstm_b = _glu_weights(m.lstm_gate.weight.t(), m.lstm_gate.bias)
+        self.lstm_norm = _LN(m.lstm_norm.weight, m.lstm_norm.bias, m.lstm_norm.eps)
+        self.enrich = _GRN(m.enrich)
+        # attention: queries pre-scaled by 1/sqrt(dk); output map folded into its gate
+        hd = m.heads * m.dk
+        scale = torch.ones_like(m.qkv_proj.bias)
+        scale[:hd] = 1.0 / float(m.dk) ** 0.5
+        self.qkv_w = _np((m.qkv_proj.weight * scale[:, None]).t())
+        self.qkv_b = _np(m.qkv_proj.bias * scale)
+        self.mask = _np(m.mask)  # (h, T)
+        gw = m.attn_gate.weight @ m.attn_out.weight  # (2d, dk)
+        gb = m.attn_gate.weight @ m.attn_out.bias + m.attn_gate.bias
+        self.attn_w, self.attn_b = _glu_weights(gw.t(), gb)
+        self.attn_norm = _LN(m.attn_norm.weight, m.attn_norm.bias, m.attn_norm.eps)
+        self.pos = _GRN(m.pos_grn)
+        self.out_w, self.out_b = _glu_weights(m.out_gate.weight.t(), m.out_gate.bias)
+        self.out_norm = _LN(m.out_norm.weight, m.out_norm.bias, m.out_norm.eps)
+        # out_norm's affine feeds the head only: folded into it
+        hw, hb = m.head.weight.t(), m.head.bias
+        self.head_w = _np(m.out_norm.weight[:, None] * hw)
+        self.head_b = _np(m.out_norm.bias @ hw + hb)
+        self.q_m, self.q_cum = m.quantiles.m, _np(m.quantiles.cum)
+
+    def _init_static(self, m) -> None:
+        """Static selection in folded form (models.tft.static), then the four context GRNs."""
+        self.fold_static = bool(m._fold_static)
+        if self.fold_static:
+            n_cat = len(m.dims.static_cardinalities)
+            c = static_constants(
+                m.static_vsn, m.static_cat_emb, m.static_real_emb, m.cat_groups, n_cat
+            )
+            sel = m.static_vsn.select
+            self.st_n_cat, self.st_n_vars = n_cat, sel.skip.weight.shape[0]
+            self.st_offsets = m.static_cat_emb.offsets.numpy().astype(np.int64)
+            self.st_table = _np(c.table)
+            self.st_a = _np(torch.cat([c.a2, c.ask], 1))  # (S, d + V)
+            self.st_c = _np(torch.cat([c.c2, c.csk]))
+            self.st_w, self.st_b = _grn_tail_weights(
+                sel.fc1.weight.t(), sel.fc1.bias, sel.gate.weight.t(), sel.gate.bias
+            )
+            self.st_norm = _LN(sel.norm.weight, sel.norm.bias, sel.norm.eps)
+            emb = m.static_real_emb
+            self.st_w_pre, self.st_b_pre = _np(emb.w[0]), _np(emb.b[0])
+            self.st_w_xi, self.st_b_xi = _np(emb.w[1]), _np(emb.b[1])
+            self.st_real_grn = _GroupedTail(m.static_vsn.var_grn, n_cat, self.st_n_vars)
+        self.ctx_w2, self.ctx_b2 = _linear_t(m.ctx_fc2)
+        self.ctx_grn = _GroupedTail(m.ctx_tail, 0, 4)
+        self.ctx_sel = _np(m.enc_vsn.sel_ctx.weight.t())
+        self.ctx_enr = _np(m.enrich.ctx.weight.t())
+
+    def static_contexts(self, codes: np.ndarray, reals: np.ndarray) -> np.ndarray:
+        """codes (B, C) int64, reals (B, S) float32 normalised -> (B, 4, d), exactly
+        ``TFTModule.static_contexts`` (the selection and enrichment contexts through their
+        GRNs' context layers, then the LSTM's h0 and c0)."""
+        if not self.fold_static:  # no categories or a single variable: the module's own path
+            with torch.inference_mode():
+                ctx = self._module.static_contexts(torch.as_tensor(codes), torch.as_tensor(reals))
+            return ctx.numpy()
+        d, nv, nc = self.d, self.st_n_vars, self.st_n_cat
+        e = self.st_table[codes + self.st_offsets]  # (B, C, d + V + d)
+        s = reals @ self.st_a
+        s += self.st_c
+        s += np.add.reduce(e[..., : d + nv], 1)  # (B, d + V): first layer, skip
+        z = _elu(s[:, :d]) @ self.st_w
+        z += self.st_b
+        u = _glu(z, nv)
+        u += s[:, d:]
+        u = self.st_norm(u)
+        u -= u.max(-1, keepdims=True)
+        np.exp(u, out=u)
+        u /= np.add.reduce(u, -1, keepdims=True)  # (B, V) selection weights
+        xg = reals.T[:, :, None]  # (S, B, 1)
+        pre = xg * self.st_w_pre[:, None]
+        pre += self.st_b_pre[:, None]
+        skip = xg * self.st_w_xi[:, None]
+        skip += self.st_b_xi[:, None]
+        real_out = self.st_real_grn(pre, skip)  # (S, B, d)
+        static = np.add.reduce(e[..., d + nv :] * u[:, :nc, None], 1)
+        static += np.add.reduce(real_out * u[:, nc:].T[:, :, None], 0)  # (B, d)
+        pre = (static @ self.ctx_w2 + self.ctx_b2).reshape(-1, 4, d).transpose(1, 0, 2)
+        ctx = self.ctx_grn(pre, static[None])  # (4, B, d)
+        out = np.empty((static.shape[0], 4, d), _F32)
+        np.matmul(ctx[0], self.ctx_sel, out=out[:, 0])
+        np.matmul(ctx[1], self.ctx_enr, out=out[:, 1])
+        out[:, 2:] = ctx[2:].transpose(1, 0, 2)
+        return out
+
+    def _enc_vsn(self, x: np.ndarray, ctx_sel: np.ndarray) -> np.ndarray:
+        """x (B, k, G), ctx_sel (B, 1, d) -> (B, k, d), the selected encoder input."""
+        b, k, g = x.shape
+        d, nc = self.d, self.nc
+        xg = x.reshape(b * k, g).T[:, :, None]  # (G, N, 1)
+        pre = xg * self.w_pre[:, None]
+        pre += self.b_pre[:, None]
+        skip = xg * self.w_xi[:, None]
+        skip += self.b_xi[:, None]
+        y = self.var_grn(pre, skip)  # (G, N, d)
+        s = x @ self.sel_a  # (B, k, d + V)
+        s1 = s[..., :d] + self.sel_const
+        s1 += ctx_sel
+        z = _elu(s1) @ self.sel_w
+        z += self.sel_b
+        nv = self.n_vars
+        u = _glu(z, nv)
+        u += s[..., d:]
+        u += self.skip_const
+        u = self.sel_norm(u)
+        u -= u.max(-1, keepdims=True)
+        np.exp(u, out=u)
+        u /= np.add.reduce(u, -1, keepdims=True)  # (B, k, V) selection weights
+        wd = u[..., nc:].reshape(b * k, g).T[:, :, None]  # (G, N, 1)
+        y *= wd
+        out = np.add.reduce(y, 0).reshape(b, k, d)
+        out += np.matmul(u[..., None, :nc], self.const_out)[..., 0, :]
+        return out
+
+    def temporal(self, x: np.ndarray, ctx: np.ndarray) -> np.ndarray:
+        """x (B, k, G) float32 normalised, ctx (B, 4, d) -> quantiles (B, h, Q)."""
+        b = x.shape[0]
+        k, h, d, heads, dk = self.k, self.h, self.d, self.heads, self.dk
+        n_t = k + h
+        enc_in = self._enc_vsn(x, ctx[:, 0:1])
+        lstm_out = np.empty((b, n_t, d), _F32)
+        c = self.encoder.run(self.encoder.project(enc_in), ctx[:, 2], ctx[:, 3], lstm_out)
+        dec_xp = np.broadcast_to(self.dec_xp, (b, h, 4 * d))
+        self.decoder.run(dec_xp, lstm_out[:, k - 1], c, lstm_out[:, k:])
+        z = lstm_out @ self.lstm_w
+        z += self.lstm_b
+        t = _glu(z, d)
+        t[:, :k] += enc_in
+        t[:, k:] += self.dec_const
+        temporal = self.lstm_norm(t)  # (B, T, d)
+        enriched = self.enrich(temporal, ctx[:, 1:2])
+        hd = heads * dk
+        qkv = enriched @ self.qkv_w
+        qkv += self.qkv_b  # (B, T, 2 hd + dk)
+        q = qkv[:, k:, :hd].reshape(b, h, heads, dk).transpose(0, 2, 1, 3)  # (B, H, h, dk)
+        keys = qkv[:, :, hd : 2 * hd].reshape(b, n_t, heads, dk).transpose(0, 2, 3, 1)
+        sc = np.matmul(q, keys)  # (B, H, h, T)
+        sc += self.mask
+        sc -= sc.max(-1, keepdims=True)
+        np.exp(sc, out=sc)
+        sc /= np.add.reduce(sc, -1, keepdims=True)
+        a = np.add.reduce(sc, 1)
+        a *= _F32(1.0 / heads)  # (B, h, T): mean over heads
+        attn = np.matmul(a, qkv[:, :, 2 * hd :])  # (B, h, dk)
+        z = attn @ self.attn_w
+        z += self.attn_b
+        y = _glu(z, d)
+        y += enriched[:, k:]
+        y = self.pos(self.attn_norm(y))
+        z = y @ self.out_w
+        z += self.out_b
+        y = _glu(z, d)
+        y += temporal[:, k:]
+        raw = self.out_norm(y, affine=False) @ self.head_w
+        raw += self.head_b
+        sp = np.logaddexp(_F32(0.0), raw) @ self.q_cum
+        sp += raw[..., self.q_m : self.q_m + 1]
+        return sp
