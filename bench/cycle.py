@@ -1,7 +1,7 @@
 """One control cycle of the monitor: samples in -> decision out, both requirements' forecasters
 on one thread.
 
-    python -m bench.cycle --json [--episodes 3] [--live-seconds 0] [--test-forecaster]
+    python -m bench.cycle --json [--episodes 3] [--live-seconds 20] [--test-forecaster]
 
 Inputs are what the emulator sends for simulated taxi runs (sim world + the emulator's telemetry
 builder at its rates: GLOBAL_POSITION_INT and ATTITUDE 10 Hz, VFR_HUD 4 Hz, GPS_RAW_INT 5 Hz,
@@ -15,13 +15,14 @@ cycles; their per-sample cost is reported apart (``telemetry_sample_us_*``) and 
 - ``p50_ms``, ``p99_ms``, ``max_ms``: per control cycle (samples in -> decision out), wall
   time; ``cpu_p50_ms``/``cpu_p99_ms`` the same cycles' thread CPU time (robust to other
   processes preempting this one on a shared machine).
-- ``rss_mb``: resident memory of this process after the models are loaded and the run is done
-  (``uss_mb``: the part unique to it, without shared library pages).
+- ``rss_mb``: resident memory of the companion: a real ``companion --conn`` process beside the
+  emulator (``--live-seconds``, default 20 s), read at the end (``uss_mb``: the part unique to
+  it, without shared library pages); ``rss_mb_bench_process``: this process, which holds the
+  monitor core and the simulator together (with ``--live-seconds 0`` the only one measured).
 - ``cpu_share_10hz``: process CPU seconds per simulated second of telemetry for the whole
   monitor path (MAVLink bytes -> Decoder -> core), i.e. the share of one core at real time.
-- with ``--live-seconds S``: ``cpu_share_live`` and ``rss_mb_live_process``, the measured CPU
-  share and resident memory of a real ``companion --conn`` process beside the emulator running
-  in real time for S seconds (the product's own numbers, sockets and idle polling included).
+- ``cpu_share_live``: the measured CPU share of that live process running in real time for
+  ``--live-seconds`` (the product's own number, sockets and idle polling included).
 """
 
 from __future__ import annotations
@@ -127,7 +128,12 @@ def main(argv=None) -> int:
     p = argparse.ArgumentParser(prog="python -m bench.cycle", description=__doc__.split("\n")[0])
     p.add_argument("--json", action="store_true", help="print one JSON object (the default)")
     p.add_argument("--episodes", type=int, default=3, help="simulated taxi runs (~200 s each)")
-    p.add_argument("--live-seconds", type=float, default=0.0, help="also measure a live process")
+    p.add_argument(
+        "--live-seconds",
+        type=float,
+        default=20.0,
+        help="measure a live companion process this long (0: skip; rss_mb is then this one's)",
+    )
     p.add_argument("--test-forecaster", action="store_true", help="analytic test model")
     p.add_argument("--config", default=None, help="monitor.yaml (default: built-in defaults)")
     args = p.parse_args(argv)
@@ -200,8 +206,8 @@ def main(argv=None) -> int:
         # preemption of this shared machine inflating it.
         "cpu_p50_ms": round(sorted(cycle_cpu_ms)[n // 2], 3) if n else None,
         "cpu_p99_ms": round(sorted(cycle_cpu_ms)[min(n - 1, int(0.99 * n))], 3) if n else None,
-        "rss_mb": round(psutil.Process().memory_info().rss / 2**20, 1),
-        "uss_mb": round(psutil.Process().memory_full_info().uss / 2**20, 1),
+        "rss_mb_bench_process": round(psutil.Process().memory_info().rss / 2**20, 1),
+        "uss_mb_bench_process": round(psutil.Process().memory_full_info().uss / 2**20, 1),
         "cpu_share_10hz": round(cpu / sim_s, 4),
         "telemetry_s": round(sim_s, 1),
         "goals": {},
@@ -209,8 +215,9 @@ def main(argv=None) -> int:
     if args.live_seconds > 0:
         share, rss = _live_cpu_share(args.live_seconds, args.test_forecaster, args.config)
         out["cpu_share_live"] = round(share, 4)
-        out["rss_mb_live_process"] = round(rss[0], 1)
-        out["uss_mb_live_process"] = round(rss[1], 1)
+        out["rss_mb"], out["uss_mb"] = round(rss[0], 1), round(rss[1], 1)
+    else:
+        out["rss_mb"], out["uss_mb"] = out["rss_mb_bench_process"], out["uss_mb_bench_process"]
     out["goals"] = {
         "p99_le_2ms": out["p99_ms"] is not None and out["p99_ms"] <= 2.0,
         "rss_le_300mb": out["rss_mb"] <= 300,
