@@ -29,6 +29,7 @@ from models.tft.static import static_constants
 
 _F32 = np.float32
 _HALF = np.float32(0.5)
+_ZERO = np.float32(0.0)
 
 
 def _np(t: torch.Tensor) -> np.ndarray:
@@ -84,7 +85,12 @@ def _glu(z: np.ndarray, half: int) -> np.ndarray:
 
 
 def _elu(x: np.ndarray) -> np.ndarray:
-    return np.where(x > 0, x, np.expm1(np.minimum(x, 0)))
+    """ELU as max(x, expm1(min(x, 0))) (expm1(x) >= x everywhere): the same values, half the
+    time of ``np.where``."""
+    m = np.minimum(x, _ZERO)
+    np.expm1(m, out=m)
+    np.maximum(x, m, out=m)
+    return m
 
 
 class _GRN:
@@ -300,7 +306,7 @@ class TFTEngine:
         u = _glu(z, nv)
         u += s[:, d:]
         u = self.st_norm(u)
-        u -= u.max(-1, keepdims=True)
+        u -= np.maximum.reduce(u, -1, keepdims=True)
         np.exp(u, out=u)
         u /= np.add.reduce(u, -1, keepdims=True)  # (B, V) selection weights
         xg = reals.T[:, :, None]  # (S, B, 1)
@@ -339,7 +345,7 @@ class TFTEngine:
         u += s[..., d:]
         u += self.skip_const
         u = self.sel_norm(u)
-        u -= u.max(-1, keepdims=True)
+        u -= np.maximum.reduce(u, -1, keepdims=True)
         np.exp(u, out=u)
         u /= np.add.reduce(u, -1, keepdims=True)  # (B, k, V) selection weights
         wd = u[..., nc:].reshape(b * k, g).T[:, :, None]  # (G, N, 1)
@@ -356,8 +362,8 @@ class TFTEngine:
         enc_in = self._enc_vsn(x, ctx[:, 0:1])
         lstm_out = np.empty((b, n_t, d), _F32)
         c = self.encoder.run(self.encoder.project(enc_in), ctx[:, 2], ctx[:, 3], lstm_out)
-        dec_xp = np.broadcast_to(self.dec_xp, (b, h, 4 * d))
-        self.decoder.run(dec_xp, lstm_out[:, k - 1], c, lstm_out[:, k:])
+        # the decoder's inputs are the same for every row: (1, h, 4d) broadcasts in run()
+        self.decoder.run(self.dec_xp[None], lstm_out[:, k - 1], c, lstm_out[:, k:])
         z = lstm_out @ self.lstm_w
         z += self.lstm_b
         t = _glu(z, d)
@@ -372,7 +378,7 @@ class TFTEngine:
         keys = qkv[:, :, hd : 2 * hd].reshape(b, n_t, heads, dk).transpose(0, 2, 3, 1)
         sc = np.matmul(q, keys)  # (B, H, h, T)
         sc += self.mask
-        sc -= sc.max(-1, keepdims=True)
+        sc -= np.maximum.reduce(sc, -1, keepdims=True)
         np.exp(sc, out=sc)
         sc /= np.add.reduce(sc, -1, keepdims=True)
         a = np.add.reduce(sc, 1)
