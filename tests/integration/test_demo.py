@@ -1,5 +1,6 @@
 """`companion demo`: emulator process + monitor on loopback, summary JSON judged from ground
-truth. Uses the analytic test forecaster so the test does not depend on trained artifacts."""
+truth. Most tests use the analytic test forecaster so they do not depend on trained artifacts;
+one runs the quick start itself (`make demo`: shipped TFTs, built-in configuration)."""
 
 from __future__ import annotations
 
@@ -24,14 +25,17 @@ KEYS = {
 }
 
 
-def _demo(tmp_path, *extra: str) -> dict:
-    # CTE only: the analytic test model's heading forecasts are too jumpy to stay silent.
-    cfg = write_config(tmp_path / "m.yaml", "ardupilot-rover", he=False)
+def _demo(tmp_path, *extra: str, shipped: bool = False) -> dict:
     plot = tmp_path / "demo.png"
+    if shipped:  # exactly the quick start's defaults, plus --json and a plot path
+        args = ["--plot", str(plot)]
+    else:
+        # CTE only: the analytic test model's heading forecasts are too jumpy to stay silent.
+        cfg = write_config(tmp_path / "m.yaml", "ardupilot-rover", he=False)
+        args = ["--test-forecaster", "--config", str(cfg), "--speedup", "8"]
+        args += ["--profile", "ardupilot-rover", "--plot", str(plot)]
     r = subprocess.run(
-        [sys.executable, "-m", "companion.cli", "demo", "--json", "--test-forecaster"]
-        + ["--config", str(cfg)]
-        + ["--speedup", "8", "--profile", "ardupilot-rover", "--plot", str(plot), *extra],
+        [sys.executable, "-m", "companion.cli", "demo", "--json", *args, *extra],
         capture_output=True,
         text=True,
         timeout=140,
@@ -65,3 +69,13 @@ def test_demo_no_action_warns_but_the_violation_happens(tmp_path):
     assert abs(d["first_violation_s"] - d["counterfactual_violation_s"]) < 0.2
     assert d["lead_time_s"] >= 1.0 and d["lead_time_basis"] == "actual"
     assert d["mode_changes"] == []
+
+
+def test_quick_start_demo_with_the_shipped_models_warns_early_and_prevents_the_violation(
+    tmp_path,
+):
+    d = _demo(tmp_path, shipped=True)
+    assert d["scenario_seed"] == 53 and d["violated_requirement"] == "CTE"
+    assert d["first_violation_s"] is None and d["prevented"] is True
+    assert d["lead_time_s"] >= 1.0
+    assert d["action"] == "hold" and d["action_acked"] is True
