@@ -62,3 +62,11 @@ def apply_signing(codec, key: bytes, sign_outgoing: bool = True, allow_unsigned:
     s.allow_unsigned_callback = (lambda _mav, _msgid: True) if allow_unsigned else None
     s.link_id = 1
     s.timestamp = signing_timestamp()
+
+
+def sign_encoder(encoder, key: bytes) -> None:
+    """Sign everything a :class:`mavlink_io.wire.Encoder` encodes from now on with ``key``.
+
+    For senders that encode once and write the same bytes on several links (the emulator).
+    """
+    apply_signing(encoder._codec, key, sign_outgoing=True)

@@ -1,7 +1,7 @@
 """A SITL-style autopilot emulator: TaxiWorld (N = 1) speaking MAVLink 2 like ArduPilot.
 
 `companion sim --conn udpout:127.0.0.1:14550 --seed S [--profile ...] [--speedup X]
-[--record out.tlog]` or, programmatically, ``Emulator(conn, EmulatorConfig(...))`` with
+[--record out.tlog] [--signing-key FILE]` or, programmatically, ``Emulator(conn, EmulatorConfig(...))`` with
 ``step()`` / ``run_for(sim_s)`` / ``run()`` and ``stop()``.
 
 As the autopilot (system 1, component 1) it sends HEARTBEAT (type and custom_mode per profile,
@@ -13,6 +13,8 @@ who, after a reaction time, steers back on the TRUE position; AUTO resumes), arm
 throttle cut and braking). STATUSTEXT it receives is reassembled, kept with its simulated time
 (``received_texts``) and forwarded, with every other received packet, to the other links.
 Simulated time runs at ``speedup`` x wall clock; ``time_boot_ms`` follows simulated time.
+With a signing key it signs all it sends and drops (and counts) what is not correctly signed
+(sim/emulator_signing.py).
 """
 
 from __future__ import annotations
@@ -41,6 +43,7 @@ from sim.emulator_config import (  # noqa: F401 - re-exported: the emulator's pu
     ReceivedText,
     config_from_args,
 )
+from sim.emulator_signing import SigningGate
 from sim.emulator_telemetry import (
     DATA_STREAMS,
     DATA_STREAMS_ALL,
@@ -87,6 +90,7 @@ class Emulator:
             for c in (conn, *gcs)
         ]
         self._enc = Encoder(cfg.system_id, cfg.component_id)
+        self.signing = SigningGate(cfg.signing_key, self._enc, self.links, self._event)
         self._rng = np.random.default_rng([cfg.seed, 0xFA17])
         self.on_event = on_event
         self.custom_mode = self.info.mode("AUTO")
@@ -183,6 +187,9 @@ class Emulator:
             packets_dropped=self.packets_dropped,
             packets_received=sum(link.packets_received for link in self.links),
             garbage_bursts=self.garbage_bursts,
+            signing=self.signing.enabled,
+            rejected_unsigned=self.signing.rejected_unsigned,
+            rejected_bad_signature=self.signing.rejected_bad_signature,
         )
 
     def close(self) -> None:
@@ -288,8 +295,9 @@ class Emulator:
             except (OSError, ValueError):
                 time.sleep(min(timeout_s, 0.01))
         for i, link in enumerate(self.links):
-            for pkt in link.recv(0.0):
-                if pkt.bad:
+            for pkt in self.signing.packets(link):
+                if pkt.bad:  # corrupt, or refused by signing (counted there); never routed
+                    self.signing.rejected(pkt)
                     continue
                 for j, other in enumerate(self.links):
                     if j != i:  # route like ArduPilot: what one link says, the others hear
@@ -393,8 +401,9 @@ def run(args) -> int:
     emu = Emulator(args.conn, config_from_args(args), args.gcs, args.record, _print_event)
     previous = signal.signal(signal.SIGTERM, lambda *_: emu.stop())
     try:
+        signed = " (signing on)" if emu.signing.enabled else ""
         _print_event(
-            0.0, "start", f"{emu.info.profile.value} seed {emu.config.seed} on {args.conn}"
+            0.0, "start", f"{emu.info.profile.value} seed {emu.config.seed} on {args.conn}{signed}"
         )
         summary = emu.run()
     except KeyboardInterrupt:

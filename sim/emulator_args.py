@@ -24,6 +24,13 @@ def add_emulator_arguments(p: argparse.ArgumentParser) -> None:
         "--speedup", type=float, default=1.0, help="simulated seconds per wall-clock second"
     )
     p.add_argument("--record", metavar="OUT.tlog", help="record everything sent and received")
+    p.add_argument(
+        "--signing-key",
+        metavar="FILE",
+        help="MAVLink 2 signing as ArduPilot with signing enabled: sign everything sent and "
+        "accept only packets signed with this key (32 raw bytes or 64 hex digits); unsigned or "
+        "wrongly signed packets are dropped and counted",
+    )
     add_emulator_run_arguments(p)
 
 

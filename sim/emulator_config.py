@@ -1,6 +1,6 @@
 """Configuration and results of the autopilot emulator (sim/emulator.py), kept apart so the
 emulator module stays about its loop. Pure data; ``config_from_args`` maps the CLI namespace of
-sim/emulator_args.py onto ``EmulatorConfig``."""
+sim/emulator_args.py onto ``EmulatorConfig`` (reading the signing key file, if one is named)."""
 
 from __future__ import annotations
 
@@ -39,6 +39,9 @@ class EmulatorConfig:
     component_id: int = 1
     mapping: EstimatorMapping = field(default_factory=EstimatorMapping)
     faults: FaultConfig = field(default_factory=FaultConfig)
+    # 32-byte MAVLink 2 signing key: sign everything sent, accept only correctly signed packets
+    # (ArduPilot with signing enabled). None: no signing, unsigned packets accepted.
+    signing_key: bytes | None = field(default=None, repr=False)
 
 
 @dataclass(frozen=True)
@@ -73,6 +76,9 @@ class EmulatorSummary:
     packets_dropped: int
     packets_received: int
     garbage_bursts: int
+    signing: bool  # --signing-key given: only correctly signed packets were accepted
+    rejected_unsigned: int  # dropped: no signature (MAVLink 2 unsigned, or MAVLink 1)
+    rejected_bad_signature: int  # dropped: signed, but wrong key or a replayed/old timestamp
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -90,6 +96,12 @@ def config_from_args(args) -> EmulatorConfig:
     from sim.episode import make_scenario
 
     seed = int(getattr(args, "seed", 0) or 0)
+    key_file = getattr(args, "signing_key", None)
+    key = None
+    if key_file:
+        from mavlink_io.signing import load_signing_key
+
+        key = load_signing_key(key_file)  # SigningKeyError: one line, exit status 2
     # The same scenario `companion sim --seed S` simulates offline (with its overrides).
     scenario = make_scenario(
         seed,
@@ -108,4 +120,5 @@ def config_from_args(args) -> EmulatorConfig:
         message_interval_supported=not args.no_message_interval,
         refuse_disarm_above_mps=getattr(args, "refuse_disarm_above", None),
         faults=faults,
+        signing_key=key,
     )
