@@ -98,7 +98,8 @@ def test_unsigned_monitor_is_refused_counted_and_its_hold_times_out(tmp_path):
     # A keyless pymavlink parser ignores signatures: the monitor hears the autopilot, warns and
     # commands HOLD, but the signing autopilot drops every packet it sends.
     assert mon["autopilot"] == [1, 1] and mon["warnings"] >= 1
-    assert emu["rejected_unsigned"] >= mon["heartbeats_sent"] >= 3
+    assert mon["heartbeats_sent"] >= 3 and mon["stream_requests"] >= 1
+    assert emu["rejected_unsigned"] == emu["packets_received"] >= 10  # all it got: refused
     assert emu["rejected_bad_signature"] == 0
     assert emu["commands"] == [] and emu["mode_changes"] == [] and emu["statustexts"] == []
     act = mon["actions"][0]
@@ -124,7 +125,8 @@ def test_wrong_key_monitor_never_hears_the_autopilot_and_its_packets_are_refused
     assert mon["bad_input"]["bad_data"] > 100
     assert mon["health_final"] == "blind" and "telemetry_stale" in mon["health_issues_seen"]
     # Its health WARNINGs and bad-input NOTICEs carry the other key: refused as bad signatures.
-    assert emu["rejected_bad_signature"] >= 1 and emu["rejected_unsigned"] == 0
+    assert emu["rejected_bad_signature"] == emu["packets_received"] >= 1
+    assert emu["rejected_unsigned"] == 0
     assert emu["statustexts"] == [] and emu["commands"] == [] and emu["mode_changes"] == []
 
 
