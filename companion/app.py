@@ -168,7 +168,8 @@ class LiveMonitor:
         link_lost = False
         report_every = int(opt.bad_input_report_s * 1e9)
         next_report = report_every
-        reported = dict.fromkeys((*_BAD_KEYS, "estimator_nan"), 0)
+        reported = dict.fromkeys((*_BAD_KEYS, "bad_signatures", "estimator_nan"), 0)
+        self._outcomes_seen = 0
         while self._stop_reason is None:
             pkts = link.recv(timeout_s=_RECV_WAIT_S)
             wall = self._wall_ns()
@@ -207,6 +208,7 @@ class LiveMonitor:
                     ack = pkt.message()
                     if ack is not None:
                         dispatcher.on_ack(ack, t)
+                        self._report_outcomes(dispatcher, t)
                         if streams is not None:
                             streams.on_ack(ack, t)
                 for s in samples:
@@ -228,6 +230,7 @@ class LiveMonitor:
                 for req in streams.poll(now):
                     link.send(req)
                 dispatcher.poll(now)
+                self._report_outcomes(dispatcher, now)
                 silent = last_ap_hb is None or now - last_ap_hb > opt.link_lost_s * 1e9
                 if silent != link_lost:
                     link_lost = silent
@@ -246,7 +249,10 @@ class LiveMonitor:
         self._report_bad_input(decoder, reported, dispatcher, self.now_ns())
         st = streams.stats if streams is not None else None
         ds = decoder.stats
-        bad = {k: getattr(ds, k) for k in (*_BAD_KEYS, "crc_errors", "unknown_messages")}
+        bad = {
+            k: getattr(ds, k)
+            for k in (*_BAD_KEYS, "crc_errors", "bad_signatures", "unknown_messages")
+        }
         bad["estimator_nan"] = ds.estimator_nan
         bad["estimator_unpaired"] = ds.estimator_unpaired
         kinds = [a.kind for a in self.alerts]
@@ -299,6 +305,21 @@ class LiveMonitor:
         if self._on_cycle is not None:
             self._on_cycle(result, now_ns)
 
+    def _report_outcomes(self, dispatcher: ActionDispatcher, now_ns: int) -> None:
+        """One event line per finished action command: the operator sees at once whether the
+        autopilot took it, not only in the final summary."""
+        from mavlink_io.commands import MavResult
+
+        new = dispatcher.outcomes[self._outcomes_seen :]
+        self._outcomes_seen = len(dispatcher.outcomes)
+        for o in new:
+            if o.suppressed or o.result is None:
+                continue
+            text = f"{o.action.value.upper()} {o.result.name} after {o.attempts} attempt(s)"
+            if o.result is MavResult.TIMEOUT:
+                text += ": no COMMAND_ACK (link down, or a signing-key mismatch?)"
+            self._event(now_ns, "action", text)
+
     def _report_bad_input(self, decoder, reported: dict, dispatcher, now_ns: int) -> None:
         ds = decoder.stats
         delta = {k: getattr(ds, k) - reported[k] for k in reported}
@@ -308,6 +329,7 @@ class LiveMonitor:
             reported[k] = getattr(ds, k)
         short = {
             "bad_data": "bad",
+            "bad_signatures": "bad-signature (key?)",
             "no_fix_positions": "nofix",
             "foreign_heartbeats": "foreignHB",
             "foreign_messages": "foreign",

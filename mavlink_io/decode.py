@@ -112,6 +112,7 @@ class DecoderStats:
     samples: int = 0  # typed samples produced
     bad_data: int = 0  # BAD_DATA from the byte parser (bad prefix, bad CRC, bad length...)
     crc_errors: int = 0  # the subset of bad_data whose reason is a CRC mismatch
+    bad_signatures: int = 0  # the subset refused for its signature (signing key? replay?)
     unknown_messages: int = 0  # ids the dialect does not know
     no_fix_positions: int = 0  # GLOBAL_POSITION_INT with lat = lon = 0
     foreign_heartbeats: int = 0  # HEARTBEAT from another system/component than the autopilot
@@ -164,8 +165,11 @@ class Decoder:
         mid = msg.get_msgId()
         if mid == BAD_DATA_ID:
             c["bad_data"] += 1
-            if "CRC" in str(getattr(msg, "reason", "")):
+            reason = str(getattr(msg, "reason", ""))
+            if "CRC" in reason:
                 c["crc_errors"] += 1
+            elif "signature" in reason.lower():  # pymavlink: "Invalid signature"
+                c["bad_signatures"] += 1
             return ()
         if mid == UNKNOWN_ID:
             c["unknown_messages"] += 1

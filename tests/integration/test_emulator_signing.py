@@ -106,6 +106,9 @@ def test_unsigned_monitor_is_refused_counted_and_its_hold_times_out(tmp_path):
     assert act["result"] == "TIMEOUT" and act["attempts"] == 3 and not act["suppressed"]
     assert emu["first_cte_violation_s"] is not None  # nothing stopped the rover
     assert "HOLD TIMEOUT" in run.monitor_out.strip().splitlines()[-1]
+    # ... and the operator is told when it happens, not only in the final summary line
+    live = [ln for ln in run.monitor_out.splitlines() if "ACTION: HOLD TIMEOUT" in ln]
+    assert live and "signing-key mismatch?" in live[0]
 
 
 def test_wrong_key_monitor_never_hears_the_autopilot_and_its_packets_are_refused(tmp_path):
@@ -123,6 +126,9 @@ def test_wrong_key_monitor_never_hears_the_autopilot_and_its_packets_are_refused
     # telemetry the monitor goes blind (health WARNINGs), never learns the autopilot, never acts.
     assert mon["autopilot"] is None and mon["warnings"] == 0 and mon["actions"] == []
     assert mon["bad_input"]["bad_data"] > 100
+    # named as a signature problem, in the summary and in the periodic bad-input line
+    assert mon["bad_input"]["bad_signatures"] == mon["bad_input"]["bad_data"]
+    assert "bad-signature (key?)" in run.monitor_out
     assert mon["health_final"] == "blind" and "telemetry_stale" in mon["health_issues_seen"]
     # Its health WARNINGs and bad-input NOTICEs carry the other key: refused as bad signatures.
     assert emu["rejected_bad_signature"] == emu["packets_received"] >= 1

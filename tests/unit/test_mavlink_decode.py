@@ -126,6 +126,14 @@ def test_garbage_and_corrupt_crc_bytes_are_counted_not_raised():
     assert s.bad_data == 2 and s.crc_errors == 1
 
 
+def test_packets_refused_for_their_signature_are_counted_apart_from_crc_errors():
+    d = Decoder()
+    d.decode(mavlink.MAVLink_bad_data(b"\xfd\x09", "Invalid signature"), 1)
+    d.decode(mavlink.MAVLink_bad_data(b"\xfd\x09", "invalid MAVLink CRC in msgID 33"), 2)
+    s = d.stats
+    assert s.bad_data == 2 and s.bad_signatures == 1 and s.crc_errors == 1
+
+
 def test_packet_split_across_reads_is_reassembled():
     d = Decoder()
     raw = encode(AP, _gpi(471968900, -1193326000))
