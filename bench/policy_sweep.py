@@ -194,18 +194,20 @@ def _rank(r):
     return (not ok, -(r["cte_share_prevented"] or 0), -(r["he_share_prevented"] or 0), fph or 0)
 
 
-def sweep(recs, cfg, actions, min_forecastable_s: float, top: int) -> dict:
-    """{action: {"current_policy": row, "best": [rows]}} over GRID for recorded scenarios."""
+def sweep(recs, cfg, actions, min_forecastable_s: float, top: int, grid_axes=None) -> dict:
+    """{action: {"current_policy": row, "best": [rows]}} over ``grid_axes`` (default GRID)
+    for recorded scenarios."""
     from tqdm import tqdm
 
-    combos = list(itertools.product(*GRID.values()))
+    axes = grid_axes or GRID
+    combos = list(itertools.product(*axes.values()))
     per_action = {}
     for action in actions:
         cache: dict = {}
         current = score(recs, cfg.policy, action, min_forecastable_s, cache, cfg.he.intervene)
         grid = []
         for combo in tqdm(combos, desc=f"policies ({action})", file=sys.stderr):
-            kw = dict(zip(GRID, combo, strict=True))
+            kw = dict(zip(axes, combo, strict=True))
             he_int = kw.pop("he_intervene")
             pcfg = dataclasses.replace(cfg.policy, **kw)
             grid.append(score(recs, pcfg, action, min_forecastable_s, cache, he_int))
@@ -245,7 +247,24 @@ def main(argv=None) -> int:
         help="comma-separated actions to evaluate on one recording (hold, manual, disarm); "
         "default: the config's",
     )
+    p.add_argument(
+        "--grid",
+        action="append",
+        default=[],
+        metavar="KEY=V1,V2",
+        help="replace one axis of the grid (keys: " + ", ".join(GRID) + "); repeatable",
+    )
+    p.add_argument("--save-recordings", metavar="OUT.pkl", help="keep the recordings for reuse")
     args = p.parse_args(argv)
+    axes = dict(GRID)
+    for item in args.grid:
+        key, _, values = item.partition("=")
+        if key not in GRID or not values:
+            p.error(f"--grid {item!r}: expected KEY=V1,V2 with KEY one of {', '.join(GRID)}")
+        cast = (lambda v: v.lower() in ("1", "true")) if key == "he_intervene" else float
+        if key in ("debounce_cycles", "intervene_cycles"):
+            cast = int
+        axes[key] = tuple(cast(v) for v in values.split(","))
 
     from tqdm import tqdm
 
@@ -269,9 +288,14 @@ def main(argv=None) -> int:
             run, rows = record(args.seed0 + i, scen[i], cfg, fc)
             recs.append((args.seed0 + i, scen[i], run, rows))
 
+    if args.save_recordings:
+        import pickle
+
+        with open(args.save_recordings, "wb") as f:
+            pickle.dump(recs, f)
     actions = args.actions.split(",") if args.actions else [cfg.action.action.value]
-    per_action = sweep(recs, cfg, actions, args.min_forecastable, args.top)
-    combos = list(itertools.product(*GRID.values()))
+    per_action = sweep(recs, cfg, actions, args.min_forecastable, args.top, axes)
+    combos = list(itertools.product(*axes.values()))
     print(
         json.dumps(
             {
