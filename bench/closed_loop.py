@@ -25,6 +25,10 @@ Definitions (per requirement r, thresholds 5 m / 5 deg):
   requirement in the disabled arm), per hour of its taxiing; every request of the
   warnings-only arm counts (as if the operator resumed after each one), the conservative
   count: with the action enabled at most the first one happens per run.
+
+Uncertainty (additive ``*_ci95`` keys): Wilson score intervals for the prevented shares, exact
+(Garwood) Poisson intervals for the per-hour rates. The Poisson interval assumes independent
+events; ``scenarios_with_false_intervention`` shows whether they cluster in a few runs.
 """
 
 from __future__ import annotations
@@ -49,6 +53,32 @@ def _onset(run, req, t_v: float) -> float | None:
         elif a.kind == "clear":
             onset = None
     return onset
+
+
+def wilson_ci95(k: int, n: int) -> list[float] | None:
+    """95 % Wilson score interval [lo, hi] for a share of ``k`` successes in ``n`` trials
+    (None when n == 0)."""
+    if n <= 0:
+        return None
+    z = 1.959963984540054
+    p = k / n
+    den = 1.0 + z * z / n
+    mid = (p + z * z / (2 * n)) / den
+    half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
+    return [round(max(0.0, mid - half), 3), round(min(1.0, mid + half), 3)]
+
+
+def poisson_rate_ci95(events: int, hours: float) -> list[float] | None:
+    """Exact (Garwood) 95 % interval [lo, hi] for a Poisson rate, events per hour, from
+    ``events`` counted over ``hours`` of exposure (None when hours <= 0). 0 events in 1 h:
+    [0, 3.689]."""
+    if hours <= 0:
+        return None
+    from scipy.stats import chi2
+
+    lo = 0.0 if events == 0 else chi2.ppf(0.025, 2 * events) / 2.0
+    hi = chi2.ppf(0.975, 2 * events + 2) / 2.0
+    return [round(float(lo) / hours, 3), round(float(hi) / hours, 3)]
 
 
 def scenarios_for(n: int, seed0: int, start_limit: float | None):
@@ -137,6 +167,7 @@ def evaluate(
             "violations_before_forecastable": at_start,
             "prevented": prevented,
             "share_prevented": round(prevented / preventable, 3) if preventable else None,
+            "share_prevented_ci95": wilson_ci95(prevented, preventable),
             "warned_before_violation": detected,
             "median_lead_time_s": round(statistics.median(leads), 2) if leads else None,
             "min_lead_time_s": round(min(leads), 2) if leads else None,
@@ -160,6 +191,10 @@ def evaluate(
         "false_interventions": false_int,
         "false_interventions_per_hour": round(false_int / hours, 2) if hours else None,
         "false_warnings_per_hour": round(false_warn / hours, 2) if hours else None,
+        "false_interventions_per_hour_ci95": poisson_rate_ci95(false_int, hours),
+        "false_warnings": false_warn,
+        "false_warnings_per_hour_ci95": poisson_rate_ci95(false_warn, hours),
+        "scenarios_with_false_intervention": sum(1 for r in nominal if r.outcomes),
     }
     by_req: dict[str, int] = {}
     for r in nominal:
@@ -174,6 +209,8 @@ def evaluate(
             "start_he_deg": round(math.degrees(off.scenario.start_he_rad), 2),
             "off_cte_violation_s": off.first_cte_violation_s,
             "off_he_violation_s": off.first_he_violation_s,
+            "duration_s": round(off.duration_s, 1),
+            "requests": len(off.outcomes),
             "first_request": None
             if not off.outcomes
             else [round(off.outcomes[0].t_ns / 1e9, 2), off.outcomes[0].requirement.value],
