@@ -77,7 +77,8 @@ class PolicyConfig:
     # The intervention's stricter rule: "persists"/"imminent" also need this quantile's max over
     # the horizon >= 0 (0: off) for intervene_cycles consecutive cycles.
     # Defaults from bench.policy_sweep over 150 scenarios (rover HOLD, shipped TFTs): the q0.95
-    # forecast must breach within 2 s before the action.
+    # forecast must breach within 2 s before the action. Out of sample: cte 0.93 prevented,
+    # 0.3-2.4 false interventions/h depending on the draw (docs/CLOSED_LOOP.md).
     intervene_quantile: float = 0.95
     intervene_cycles: int = 1
     intervene_within_s: float = 2.0  # > 0: that quantile's breach within this time (s); 0: any
