@@ -54,6 +54,18 @@ def _config(tmp_path, key_file=None):
     return cfg
 
 
+def _live_against_signing_emulator(tmp_path, emu_key, mon_key, duration_s=55.0, **kw):
+    """The live monitor (key ``mon_key`` or none) beside the emulator signing with ``emu_key``."""
+    return run_live(
+        tmp_path,
+        VIOLATING_SEED,
+        duration_s,
+        _config(tmp_path, mon_key),
+        emulator_args=("--signing-key", str(emu_key)),
+        **kw,
+    )
+
+
 def _signed(raw: bytes) -> bool:
     return raw[0] == 0xFD and bool(raw[2] & 0x01)
 
@@ -61,14 +73,7 @@ def _signed(raw: bytes) -> bool:
 def test_same_key_monitor_hold_is_acked_accepted_and_stops_the_rover(tmp_path):
     key = _key_file(tmp_path / "key.hex", KEY)
     tlog = tmp_path / "monitor.tlog"
-    run = run_live(
-        tmp_path,
-        VIOLATING_SEED,
-        55.0,
-        _config(tmp_path, key),
-        emulator_args=("--signing-key", str(key)),
-        monitor_args=("--record", str(tlog)),
-    )
+    run = _live_against_signing_emulator(tmp_path, key, key, monitor_args=("--record", str(tlog)))
     emu, mon = run.emulator, run.monitor
     assert emu["signing"] is True
     assert emu["rejected_unsigned"] == 0 and emu["rejected_bad_signature"] == 0
@@ -87,13 +92,7 @@ def test_same_key_monitor_hold_is_acked_accepted_and_stops_the_rover(tmp_path):
 
 def test_unsigned_monitor_is_refused_counted_and_its_hold_times_out(tmp_path):
     key = _key_file(tmp_path / "key.hex", KEY)
-    run = run_live(
-        tmp_path,
-        VIOLATING_SEED,
-        55.0,
-        _config(tmp_path, None),
-        emulator_args=("--signing-key", str(key)),
-    )
+    run = _live_against_signing_emulator(tmp_path, key, None)
     emu, mon = run.emulator, run.monitor
     # A keyless pymavlink parser ignores signatures: the monitor hears the autopilot, warns and
     # commands HOLD, but the signing autopilot drops every packet it sends.
@@ -114,13 +113,7 @@ def test_unsigned_monitor_is_refused_counted_and_its_hold_times_out(tmp_path):
 def test_wrong_key_monitor_never_hears_the_autopilot_and_its_packets_are_refused(tmp_path):
     emu_key = _key_file(tmp_path / "key.bin", KEY, raw=True)
     mon_key = _key_file(tmp_path / "other.hex", OTHER_KEY)
-    run = run_live(
-        tmp_path,
-        VIOLATING_SEED,
-        20.0,
-        _config(tmp_path, mon_key),
-        emulator_args=("--signing-key", str(emu_key)),
-    )
+    run = _live_against_signing_emulator(tmp_path, emu_key, mon_key, duration_s=20.0)
     emu, mon = run.emulator, run.monitor
     # Every emulator packet fails the monitor's own check: counted as bad input, and with no
     # telemetry the monitor goes blind (health WARNINGs), never learns the autopilot, never acts.
