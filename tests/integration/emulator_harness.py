@@ -21,6 +21,24 @@ from mavlink_io.identity import HeartbeatSchedule
 ROOT = Path(__file__).resolve().parents[2]
 
 
+@contextlib.contextmanager
+def emulator_thread(emulator, link: MavlinkLink) -> Iterator[None]:
+    """Run an in-process ``sim.emulator.Emulator`` on a thread beside ``link`` (the companion
+    side); on exit stop it, close both and check the thread ended."""
+    import threading
+
+    thread = threading.Thread(target=emulator.run, daemon=True)
+    try:
+        thread.start()
+        yield
+    finally:
+        emulator.stop()
+        thread.join(5)
+        emulator.close()
+        link.close()
+    assert not thread.is_alive()
+
+
 def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))

@@ -1,7 +1,7 @@
 """MavlinkSession (the companion's assembled link) against the emulator, stepped by hand."""
 
 import pytest
-from emulator_harness import free_udp_port
+from emulator_harness import emulator_thread, free_udp_port
 
 from mavlink_io.commands import CommandTransaction, MavResult, set_mode_command
 from mavlink_io.profiles import AutopilotProfile
@@ -77,18 +77,14 @@ def test_session_learns_autopilot_requests_streams_decodes_and_commands():
 
 
 def test_blocking_run_command_accepts_and_raises_naming_command_and_result():
-    import threading
-
     from mavlink_io.commands import CommandError, arm_disarm_command, run_command
     from mavlink_io.connection import MavlinkLink
 
     port = free_udp_port()
     emu = Emulator(f"udpout:127.0.0.1:{port}", EmulatorConfig(speedup=4.0, seed=2, duration_s=60))
-    thread = threading.Thread(target=emu.run, daemon=True)
     link = MavlinkLink(f"udpin:127.0.0.1:{port}", 1, 191)
     seen = []
-    try:
-        thread.start()
+    with emulator_thread(emu, link):
         link.recv(2.0)  # the emulator's first packets give the udpin its peer
         assert (
             run_command(
@@ -98,12 +94,6 @@ def test_blocking_run_command_accepts_and_raises_naming_command_and_result():
         )
         with pytest.raises(CommandError, match=r"MAV_CMD_DO_SET_MODE failed: FAILED after 1"):
             run_command(link, set_mode_command(1, 1, 4))  # Plane has no HOLD
-    finally:
-        emu.stop()
-        thread.join(5)
-        emu.close()
-        link.close()
-    assert not thread.is_alive()
     assert seen  # telemetry kept flowing to the caller while waiting
     assert not emu.armed
 

@@ -11,11 +11,10 @@ from __future__ import annotations
 
 import subprocess
 import sys
-import threading
 
 import pytest
 from _live_util import ENV, run_live, write_config
-from emulator_harness import ROOT, free_udp_port
+from emulator_harness import ROOT, emulator_thread, free_udp_port
 
 from mavlink_io import messages as m
 from mavlink_io.commands import CommandError, run_command, set_mode_command
@@ -139,20 +138,12 @@ def test_wrong_key_mode_command_is_not_acknowledged_and_mode_stays(tmp_path):
         signing_key=KEY,
     )
     emu = Emulator(f"udpout:127.0.0.1:{port}", cfg)
-    thread = threading.Thread(target=emu.run, daemon=True)
     link = MavlinkLink(f"udpin:127.0.0.1:{port}", 1, 191)
     link.setup_signing(OTHER_KEY)
-    try:
-        thread.start()
+    with emulator_thread(emu, link):
         assert link.recv(2.0)  # refused packets still give the udpin its peer
         with pytest.raises(CommandError, match=r"MAV_CMD_DO_SET_MODE failed: TIMEOUT after 3"):
             run_command(link, set_mode_command(1, 1, HOLD), timeout_s=0.3)
-    finally:
-        emu.stop()
-        thread.join(5)
-        emu.close()
-        link.close()
-    assert not thread.is_alive()
     s = emu.summary()
     assert s.rejected_bad_signature == 3 and s.rejected_unsigned == 0
     assert s.commands == () and s.mode == "AUTO" and s.mode_changes == ()
