@@ -96,6 +96,7 @@ class LiveMonitor:
         self.cycles = 0
         self.alerts: list[SentAlert] = []
         self.events: list[tuple[int, str, str]] = []
+        self._outcomes_seen = 0  # dispatcher outcomes already reported as ACTION events
         self.health_seen: set[str] = set()
         self.last_result: CycleResult | None = None
 
@@ -169,7 +170,7 @@ class LiveMonitor:
         report_every = int(opt.bad_input_report_s * 1e9)
         next_report = report_every
         reported = dict.fromkeys((*_BAD_KEYS, "bad_signatures", "estimator_nan"), 0)
-        self._outcomes_seen = 0
+        self._outcomes_seen = 0  # this run's dispatcher starts empty
         while self._stop_reason is None:
             pkts = link.recv(timeout_s=_RECV_WAIT_S)
             wall = self._wall_ns()
@@ -308,6 +309,8 @@ class LiveMonitor:
     def _report_outcomes(self, dispatcher: ActionDispatcher, now_ns: int) -> None:
         """One event line per finished action command: the operator sees at once whether the
         autopilot took it, not only in the final summary."""
+        if len(dispatcher.outcomes) == self._outcomes_seen:
+            return  # the usual tick: nothing finished
         from mavlink_io.commands import MavResult
 
         new = dispatcher.outcomes[self._outcomes_seen :]

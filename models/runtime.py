@@ -94,7 +94,7 @@ class TorchForecaster:
         self._static_mean_np = self._static_mean.numpy()
         self._static_std_np = self._static_std.numpy()
         self._ctx_key: bytes | None = None
-        self._ctx: torch.Tensor | None = None
+        self._ctx: np.ndarray | None = None  # the TFT engine's cached static contexts
         # the TFT's engine reads one (1, k, 1 + P) array: y, then the past reals
         self._np_x = np.zeros((1, k, 1 + p), np.float32)
         self._x_mean = np.array([n.y_mean, *n.past_mean], np.float32)

@@ -155,7 +155,7 @@ class RealVariableSelection(nn.Module):
 
     The selection GRN reads the flattened embeddings xi = x w + b (V * d values), but its first
     layer and skip are linear, so they equal x @ (w W) + (b W + c): a (V -> d) map computed from
-    weights only, which TorchScript freezing turns into a constant. The constant variables'
+    weights only (models.tft.engine computes it once at load). The constant variables'
     per-variable GRN outputs depend on weights only as well and fold the same way. Exactly the
     function of ``VariableSelection(RealEmbedding(x))``, with (V - n_const) per-variable GRNs
     and a V-wide first layer on the hot path instead of a V * d-wide one.
@@ -178,8 +178,8 @@ class RealVariableSelection(nn.Module):
         self.sel_norm = nn.LayerNorm(n_vars)
 
     def folded_constants(self, const: torch.Tensor) -> FoldedSelection:
-        """The weights-only terms for constant inputs ``const`` (T, n_const) (constants once
-        TorchScript freezes the module; models.tft.engine reads them too)."""
+        """The weights-only terms for constant inputs ``const`` (T, n_const) (models.tft.engine
+        computes them once at load)."""
         nc = self.n_const
         w_pre, w_xi = self.emb.w[0], self.emb.w[1]  # (V, d)
         b_pre, b_xi = self.emb.b[0], self.emb.b[1]
@@ -225,17 +225,12 @@ class RealVariableSelection(nn.Module):
         return out + (const_out.transpose(0, 1) * w[..., :nc].unsqueeze(-1)).sum(-2)
 
     def _grn_tail(self, pre: torch.Tensor, skip: torch.Tensor, g0: int, g1: int) -> torch.Tensor:
-        return grouped_tail(self.var_grn, pre, skip, g0, g1)
-
-
-def grouped_tail(
-    t: GroupedGRNTail, pre: torch.Tensor, skip: torch.Tensor, g0: int, g1: int
-) -> torch.Tensor:
-    """``t`` restricted to groups g0..g1-1, variables-first: (G, N, d) -> (G, N, d)."""
-    x = torch.baddbmm(t.fc1.bias[g0:g1, None], F.elu(pre), t.fc1.weight[g0:g1])
-    x = torch.baddbmm(t.gate.bias[g0:g1, None], t.drop(x), t.gate.weight[g0:g1])
-    x = F.layer_norm(F.glu(x, -1) + skip, (t.d,))
-    return torch.addcmul(t.beta[g0:g1, None], x, t.gamma[g0:g1, None])
+        """``var_grn`` restricted to groups g0..g1-1, variables-first: (G, N, d) -> (G, N, d)."""
+        t = self.var_grn
+        x = torch.baddbmm(t.fc1.bias[g0:g1, None], F.elu(pre), t.fc1.weight[g0:g1])
+        x = torch.baddbmm(t.gate.bias[g0:g1, None], t.drop(x), t.gate.weight[g0:g1])
+        x = F.layer_norm(F.glu(x, -1) + skip, (t.d,))
+        return torch.addcmul(t.beta[g0:g1, None], x, t.gamma[g0:g1, None])
 
 
 class LSTMLayer(nn.Module):

@@ -55,13 +55,18 @@ def _linear_t(lin: torch.nn.Linear) -> tuple[np.ndarray, np.ndarray]:
 
 class _LN:
     """LayerNorm over the last axis (biased variance, eps inside the root, as torch); the two
-    means are matrix-vector products (cheaper than ``np.add.reduce`` at these sizes)."""
+    means are matrix-vector products (cheaper than ``np.add.reduce`` at these sizes). The gain
+    and bias broadcast against the input: (d,), or (G, 1, d) for one LayerNorm per group."""
 
     def __init__(self, weight: torch.Tensor, bias: torch.Tensor, eps: float) -> None:
         self.g, self.b = _np(weight), _np(bias)
         d = weight.shape[-1]
         self.mean = np.full((d, 1), 1.0 / d, _F32)
         self.eps = _F32(eps)
+
+    @classmethod
+    def of(cls, norm: torch.nn.LayerNorm) -> _LN:
+        return cls(norm.weight, norm.bias, norm.eps)
 
     def __call__(self, x: np.ndarray, affine: bool = True) -> np.ndarray:
         xc = x - x @ self.mean
@@ -93,6 +98,21 @@ def _elu(x: np.ndarray) -> np.ndarray:
     return m
 
 
+def _softmax_(u: np.ndarray) -> np.ndarray:
+    """Softmax over the last axis, in place."""
+    u -= np.maximum.reduce(u, -1, keepdims=True)
+    np.exp(u, out=u)
+    u /= np.add.reduce(u, -1, keepdims=True)
+    return u
+
+
+def _embed(xg: np.ndarray, w: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """RealEmbedding's affine map, variables first: xg (G, N, 1), w and b (G, d) -> (G, N, d)."""
+    y = xg * w[:, None]
+    y += b[:, None]
+    return y
+
+
 class _GRN:
     """A context-free or pre-projected-context GRN with identity skip (d -> d)."""
 
@@ -102,7 +122,7 @@ class _GRN:
         self.w, self.b = _grn_tail_weights(
             grn.fc1.weight.t(), grn.fc1.bias, grn.gate.weight.t(), grn.gate.bias
         )
-        self.norm = _LN(grn.norm.weight, grn.norm.bias, grn.norm.eps)
+        self.norm = _LN.of(grn.norm)
         self.d = self.w2.shape[1]
 
     def __call__(self, a: np.ndarray, ctx: np.ndarray | None = None) -> np.ndarray:
@@ -127,23 +147,15 @@ class _GroupedTail:
             tail.fc1.weight[sl], tail.fc1.bias[sl], tail.gate.weight[sl], tail.gate.bias[sl]
         )
         self.b = b[:, None, :]
-        self.g, self.beta = _np(tail.gamma[sl, None]), _np(tail.beta[sl, None])
-        self.mean = np.full((tail.d, 1), 1.0 / tail.d, _F32)
-        self.d, self.eps = tail.d, _F32(1e-5)  # F.layer_norm's default
+        self.norm = _LN(tail.gamma[sl, None], tail.beta[sl, None], 1e-5)  # F.layer_norm's eps
+        self.d = tail.d
 
     def __call__(self, pre: np.ndarray, skip: np.ndarray) -> np.ndarray:
         z = np.matmul(_elu(pre), self.w)
         z += self.b
         y = _glu(z, self.d)
         y += skip
-        y -= y @ self.mean
-        var = (y * y) @ self.mean
-        var += self.eps
-        np.sqrt(var, out=var)
-        y /= var
-        y *= self.g
-        y += self.beta
-        return y
+        return self.norm(y)
 
 
 def _gates_oifg(t: torch.Tensor) -> torch.Tensor:
@@ -204,9 +216,8 @@ class TFTEngine:
     ``TFTModule.static_contexts``. Equal to the module's ``temporal`` within float rounding."""
 
     def __init__(self, module) -> None:
-        m = module
         with torch.no_grad():
-            self._init(m)
+            self._init(module)
 
     def _init(self, m) -> None:
         self.k, self.h, self.d, self.heads, self.dk = m.k, m.h, m.d, m.heads, m.dk
@@ -230,7 +241,7 @@ class TFTEngine:
             enc.sel_fc1.weight.t(), enc.sel_fc1.bias, enc.sel_gate.weight.t(), enc.sel_gate.bias
         )
         self.n_vars = enc.n_vars
-        self.sel_norm = _LN(enc.sel_norm.weight, enc.sel_norm.bias, enc.sel_norm.eps)
+        self.sel_norm = _LN.of(enc.sel_norm)
         self.const_out = _np(c.const_out.transpose(0, 1))  # (k, nc, d)
         # LSTMs; the decoder's input is weights only
         self.encoder, self.decoder = _LSTM(m.encoder), _LSTM(m.decoder)
@@ -239,7 +250,7 @@ class TFTEngine:
         self.dec_const = _np(dec_const)
         self.dec_xp = self.decoder.project(self.dec_const)  # (h, 4d)
         self.lstm_w, self.lstm_b = _glu_weights(m.lstm_gate.weight.t(), m.lstm_gate.bias)
-        self.lstm_norm = _LN(m.lstm_norm.weight, m.lstm_norm.bias, m.lstm_norm.eps)
+        self.lstm_norm = _LN.of(m.lstm_norm)
         self.enrich = _GRN(m.enrich)
         # attention: queries pre-scaled by 1/sqrt(dk); output map folded into its gate
         hd = m.heads * m.dk
@@ -251,10 +262,10 @@ class TFTEngine:
         gw = m.attn_gate.weight @ m.attn_out.weight  # (2d, dk)
         gb = m.attn_gate.weight @ m.attn_out.bias + m.attn_gate.bias
         self.attn_w, self.attn_b = _glu_weights(gw.t(), gb)
-        self.attn_norm = _LN(m.attn_norm.weight, m.attn_norm.bias, m.attn_norm.eps)
+        self.attn_norm = _LN.of(m.attn_norm)
         self.pos = _GRN(m.pos_grn)
         self.out_w, self.out_b = _glu_weights(m.out_gate.weight.t(), m.out_gate.bias)
-        self.out_norm = _LN(m.out_norm.weight, m.out_norm.bias, m.out_norm.eps)
+        self.out_norm = _LN.of(m.out_norm)
         # out_norm's affine feeds the head only: folded into it
         hw, hb = m.head.weight.t(), m.head.bias
         self.head_w = _np(m.out_norm.weight[:, None] * hw)
@@ -278,7 +289,7 @@ class TFTEngine:
             self.st_w, self.st_b = _grn_tail_weights(
                 sel.fc1.weight.t(), sel.fc1.bias, sel.gate.weight.t(), sel.gate.bias
             )
-            self.st_norm = _LN(sel.norm.weight, sel.norm.bias, sel.norm.eps)
+            self.st_norm = _LN.of(sel.norm)
             emb = m.static_real_emb
             self.st_w_pre, self.st_b_pre = _np(emb.w[0]), _np(emb.b[0])
             self.st_w_xi, self.st_b_xi = _np(emb.w[1]), _np(emb.b[1])
@@ -305,16 +316,11 @@ class TFTEngine:
         z += self.st_b
         u = _glu(z, nv)
         u += s[:, d:]
-        u = self.st_norm(u)
-        u -= np.maximum.reduce(u, -1, keepdims=True)
-        np.exp(u, out=u)
-        u /= np.add.reduce(u, -1, keepdims=True)  # (B, V) selection weights
+        u = _softmax_(self.st_norm(u))  # (B, V) selection weights
         xg = reals.T[:, :, None]  # (S, B, 1)
-        pre = xg * self.st_w_pre[:, None]
-        pre += self.st_b_pre[:, None]
-        skip = xg * self.st_w_xi[:, None]
-        skip += self.st_b_xi[:, None]
-        real_out = self.st_real_grn(pre, skip)  # (S, B, d)
+        real_out = self.st_real_grn(
+            _embed(xg, self.st_w_pre, self.st_b_pre), _embed(xg, self.st_w_xi, self.st_b_xi)
+        )  # (S, B, d)
         static = np.add.reduce(e[..., d + nv :] * u[:, :nc, None], 1)
         static += np.add.reduce(real_out * u[:, nc:].T[:, :, None], 0)  # (B, d)
         pre = (static @ self.ctx_w2 + self.ctx_b2).reshape(-1, 4, d).transpose(1, 0, 2)
@@ -330,11 +336,9 @@ class TFTEngine:
         b, k, g = x.shape
         d, nc = self.d, self.nc
         xg = x.reshape(b * k, g).T[:, :, None]  # (G, N, 1)
-        pre = xg * self.w_pre[:, None]
-        pre += self.b_pre[:, None]
-        skip = xg * self.w_xi[:, None]
-        skip += self.b_xi[:, None]
-        y = self.var_grn(pre, skip)  # (G, N, d)
+        y = self.var_grn(
+            _embed(xg, self.w_pre, self.b_pre), _embed(xg, self.w_xi, self.b_xi)
+        )  # (G, N, d)
         s = x @ self.sel_a  # (B, k, d + V)
         s1 = s[..., :d] + self.sel_const
         s1 += ctx_sel
@@ -344,10 +348,7 @@ class TFTEngine:
         u = _glu(z, nv)
         u += s[..., d:]
         u += self.skip_const
-        u = self.sel_norm(u)
-        u -= np.maximum.reduce(u, -1, keepdims=True)
-        np.exp(u, out=u)
-        u /= np.add.reduce(u, -1, keepdims=True)  # (B, k, V) selection weights
+        u = _softmax_(self.sel_norm(u))  # (B, k, V) selection weights
         wd = u[..., nc:].reshape(b * k, g).T[:, :, None]  # (G, N, 1)
         y *= wd
         out = np.add.reduce(y, 0).reshape(b, k, d)
@@ -378,10 +379,7 @@ class TFTEngine:
         keys = qkv[:, :, hd : 2 * hd].reshape(b, n_t, heads, dk).transpose(0, 2, 3, 1)
         sc = np.matmul(q, keys)  # (B, H, h, T)
         sc += self.mask
-        sc -= np.maximum.reduce(sc, -1, keepdims=True)
-        np.exp(sc, out=sc)
-        sc /= np.add.reduce(sc, -1, keepdims=True)
-        a = np.add.reduce(sc, 1)
+        a = np.add.reduce(_softmax_(sc), 1)
         a *= _F32(1.0 / heads)  # (B, h, T): mean over heads
         attn = np.matmul(a, qkv[:, :, 2 * hd :])  # (B, h, dk)
         z = attn @ self.attn_w

@@ -8,10 +8,9 @@ feeds four static context vectors (selection, enrichment, LSTM h0 and c0).
 The forward pass is split in two so the runtime can cache the static part for an episode (its
 covariates do not change while taxiing): ``static_contexts`` then ``temporal``. Attention
 queries are computed for the h decoder positions only; the decoder's variable selection depends
-on nothing but weights. Eval mode uses exact reparametrisations with weights-only parts (static
-selection from a category table, see models.tft.static; attention output and gate maps
-multiplied into one); training runs the same function in its plain form. The optimised path
-(models.tft.engine, NumPy) computes all weights-only parts once at load.
+on nothing but weights; the attention output and gate maps are multiplied into one. The
+optimised path (models.tft.engine, NumPy) computes every weights-only part once at load,
+including the static selection folded into a category table (models.tft.static).
 
 Shapes: B batch, k context, h horizon, T = k + h, d state size, H heads, Q quantiles.
 """
@@ -37,7 +36,7 @@ from models.tft.blocks import (
     RealVariableSelection,
     VariableSelection,
 )
-from models.tft.static import category_groups, static_selection
+from models.tft.static import category_groups
 
 
 class TFTModule(nn.Module):
@@ -55,7 +54,8 @@ class TFTModule(nn.Module):
         self.static_cat_emb = CategoryEmbedding(dims.static_cardinalities, d)
         self.static_real_emb = RealEmbedding(dims.n_static_real, d)
         self.static_vsn = VariableSelection(n_static, d, drop, context=False)
-        # the folded inference form needs a selection GRN (> 1 variable), categories and reals
+        # models.tft.engine folds the static selection into a category table when there is a
+        # selection GRN (> 1 variable), at least one category and one real
         self._fold_static = (
             n_static > 1 and dims.n_static_real > 0 and n_static > dims.n_static_real
         )
@@ -96,20 +96,9 @@ class TFTModule(nn.Module):
         """(B, C) codes, (B, S) reals -> (B, 4, d): the selection and enrichment contexts
         already through their GRNs' context layers (``enc_vsn.sel_ctx``, ``enrich.ctx``), then
         the LSTM's h0 and c0. Fixed within an episode: the runtime caches it."""
-        if self.training or self._fold_static is False:
-            pc, xc = self.static_cat_emb(static_cat)
-            pr, xr = self.static_real_emb(static_real)
-            static = self.static_vsn(torch.cat([pc, pr], 1), torch.cat([xc, xr], 1))  # (B, d)
-        else:  # inference: categories' terms from a weights-only table (models.tft.static)
-            static = static_selection(
-                self.static_vsn,
-                self.static_cat_emb,
-                self.static_real_emb,
-                self.cat_groups,
-                static_cat,
-                static_real,
-                len(self.dims.static_cardinalities),
-            )
+        pc, xc = self.static_cat_emb(static_cat)
+        pr, xr = self.static_real_emb(static_real)
+        static = self.static_vsn(torch.cat([pc, pr], 1), torch.cat([xc, xr], 1))  # (B, d)
         pre = self.ctx_fc2(static).view(-1, 4, self.d)
         ctx = self.ctx_tail(pre, static.unsqueeze(1))
         # the selection and enrichment contexts enter their GRNs through one linear map each:

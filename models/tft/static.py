@@ -1,13 +1,12 @@
-"""The static variable selection in folded form for inference (eval mode).
+"""The weights-only part of the static variable selection, for the folded inference form.
 
 Every category's embedding row is fixed, so everything the selection network computes from one
 categorical variable alone is a function of weights only: its per-variable GRN output and its
 share of the selection GRN's first layer and skip (both linear in the flattened embeddings).
-``static_selection`` gathers those from one precomputed table (a constant once TorchScript
-freezes the module) and runs GRNs only for the real variables; with C categories, S reals and
-state d, the hot work drops from a (C + S) d -> d first layer plus C + S per-variable GRNs to
-S of each. Exactly ``VariableSelection(cat(cat_emb, real_emb))`` up to float rounding; not used
-in training, where dropout sits inside the per-variable GRNs.
+``static_constants`` puts those in one table; models.tft.engine gathers rows from it and runs
+GRNs only for the real variables (with C categories, S reals and state d: a (C + S) d -> d
+first layer plus C + S per-variable GRNs become S of each). Exactly
+``VariableSelection(cat(cat_emb, real_emb))`` in eval mode, up to float rounding.
 """
 
 from __future__ import annotations
@@ -17,7 +16,7 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 
-from models.tft.blocks import CategoryEmbedding, RealEmbedding, VariableSelection, grouped_tail
+from models.tft.blocks import CategoryEmbedding, RealEmbedding, VariableSelection
 
 
 def category_groups(cardinalities: tuple[int, ...]) -> torch.Tensor:
@@ -60,7 +59,7 @@ def static_constants(
     groups: torch.Tensor,
     n_cat: int,
 ) -> StaticConstants:
-    """The weights-only part of ``static_selection`` (models.tft.engine reads it too)."""
+    """The weights-only terms of the static selection (read by models.tft.engine)."""
     d, sel = cat_emb.d, vsn.select
     n_vars = sel.skip.weight.shape[0]
     table = _category_table(vsn, cat_emb, groups)
@@ -72,38 +71,3 @@ def static_constants(
     ask = torch.einsum("vi,wvi->vw", w_xi, wsk)
     csk = torch.einsum("vi,wvi->w", b_xi, wsk) + sel.skip.bias
     return StaticConstants(table, a2, c2, ask, csk)
-
-
-def static_selection(
-    vsn: VariableSelection,
-    cat_emb: CategoryEmbedding,
-    real_emb: RealEmbedding,
-    groups: torch.Tensor,
-    codes: torch.Tensor,
-    reals: torch.Tensor,
-    n_cat: int,
-) -> torch.Tensor:
-    """codes (B, C) int64, reals (B, S) -> (B, d), the selected static embedding.
-
-    ``n_cat`` = C as a Python int (not ``codes.shape[1]``: a traced input size would keep the
-    weights-only slices below out of TorchScript's constant folding)."""
-    d, sel = cat_emb.d, vsn.select
-    n_vars = sel.skip.weight.shape[0]
-    table, a2, c2, ask, csk = static_constants(vsn, cat_emb, real_emb, groups, n_cat)
-    w_pre, w_xi, b_pre, b_xi = real_emb.w[0], real_emb.w[1], real_emb.b[0], real_emb.b[1]
-    e = F.embedding(codes + cat_emb.offsets, table)  # (B, C, d + V + d)
-    s = e[..., :d].sum(1) + reals @ a2 + c2  # (B, d): the selection GRN's first layer
-    s = sel.gate(sel.drop(sel.fc1(F.elu(s))))
-    w = torch.softmax(
-        sel.norm(F.glu(s, -1) + e[..., d : d + n_vars].sum(1) + reals @ ask + csk), -1
-    )
-    xg = reals.t().unsqueeze(-1)  # (S, B, 1), variables first
-    real_out = grouped_tail(
-        vsn.var_grn,
-        torch.addcmul(b_pre[:, None], xg, w_pre[:, None]),
-        torch.addcmul(b_xi[:, None], xg, w_xi[:, None]),
-        n_cat,
-        n_vars,
-    )  # (S, B, d)
-    out = (e[..., d + n_vars :] * w[:, :n_cat, None]).sum(1)
-    return out + (real_out * w[:, n_cat:].t().unsqueeze(-1)).sum(0)

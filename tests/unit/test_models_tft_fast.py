@@ -18,6 +18,7 @@ from models.artifact import dims_for
 from models.config import ModelParams
 from models.registry import build_module
 from models.runtime import TorchForecaster
+from models.tft.engine import TFTEngine
 from models.windowing import Normalizer
 
 torch.set_num_threads(1)
@@ -81,9 +82,9 @@ def test_folded_static_selection_equals_the_plain_variable_selection_for_every_c
     reals = torch.randn(
         grid.shape[0], module.dims.n_static_real, generator=torch.Generator().manual_seed(1)
     )
+    assert module._fold_static  # the shipped layout takes the folded path
+    folded = torch.from_numpy(TFTEngine(module).static_contexts(grid.numpy(), reals.numpy()))
     with torch.inference_mode():
-        folded = module.static_contexts(grid, reals)
-        module._fold_static = False
         plain = module.static_contexts(grid, reals)
     assert torch.allclose(folded, plain, atol=TOL, rtol=0)
     assert not torch.equal(folded[0], folded[-1])  # the categories do reach the contexts
