@@ -115,8 +115,6 @@ def _ours(kind: str, n: int) -> dict:
 
     ds = make_dataset(4, 60, seed=0)
     schema = FeatureSchema.for_target("cte")
-    w = make_windows(ds, schema, K, H, Part.TEST)
-    window = Window(w.y_past[0], w.past_real[0], w.static_cat[0], w.static_real[0])
     base = _rss_mb()
     load_s = None
     if kind == "tft_default_cte":
@@ -125,12 +123,14 @@ def _ours(kind: str, n: int) -> dict:
         t0 = time.perf_counter()
         fc = load_default("cte")
         load_s = time.perf_counter() - t0
-        module, kind = fc.module, "tft"
+        module, kind, schema = fc.module, "tft", fc.spec.schema
     else:
         spec = ForecastSpec(kind, "cte", H, K // H, 1.0, QUANTILES, schema)
         params = PRESETS[kind]["paper"]
         module = build_module(kind, dims_for(spec), params)
         fc = TorchForecaster(module, spec, Normalizer.fit(ds, schema), params=params)
+    w = make_windows(ds, schema, K, H, Part.TEST)  # the model's own inputs
+    window = Window(w.y_past[0], w.past_real[0], w.static_cat[0], w.static_real[0])
     out = fc.predict(window)
     assert out.shape == (H, len(QUANTILES)) and np.all(np.diff(out, axis=-1) >= 0)
     res = _timed(lambda: fc.predict(window), n, warmup=max(200, n // 10))

@@ -386,11 +386,17 @@ def load_forecasters(
             out[req] = TrendForecaster(req.value, min_sigma=0.15 if req is Requirement.CTE else 0.3)
             names[req.value] = "analytic-trend (TEST ONLY, not a trained model)"
             continue
-        from models.api import FeatureSchema
+        from companion.slots import check_spec
         from models.artifact import load, resolve
+        from models.errors import ArtifactError
 
         spec = config.requirement(req).model
-        fc = load(spec, schema=FeatureSchema.for_target(req.value))
+        fc = load(spec)
+        why = check_spec(req, fc, config.policy.quantile)
+        if why:
+            raise ArtifactError(
+                f"{resolve(spec)}: cannot serve {req.value} with the monitor's live inputs: {why}"
+            )
         out[req] = fc
         names[req.value] = f"{fc.spec.kind} ({resolve(spec)})"
     return out, names

@@ -1,6 +1,7 @@
 """Window builder: the control-rate history of one taxi run, resampled to a model's time step.
 
-The core pushes one row per control cycle (time, both safety metrics, both estimator outputs)
+The core pushes one row per control cycle (time, both safety metrics, both estimator outputs,
+the fused heading toward the nearer edge)
 into a fixed-size ring buffer; :meth:`History.window` samples it at ``t, t-dt, ..,
 t-(k-1)dt`` by linear interpolation, so the newest point of every window is the current cycle
 (no up-to-``dt`` lag from waiting for a grid tick). Rows closer than ``dt/20`` to the previous
@@ -25,10 +26,15 @@ COL_Y_CTE = 0  # |cte| - thr, m
 COL_Y_HE = 1  # |he| - thr, deg
 COL_CTE_EST = 2  # estimator cte, m
 COL_HE_EST = 3  # estimator he, deg
-_NCOL = 4
+COL_HE_OUT = 4  # fused he toward the nearer edge, deg (models.api.outward_heading_deg)
+_NCOL = 5
 
 # Model input names (models.api.FeatureSchema) -> history column.
-PAST_REAL_COLUMNS: dict[str, int] = {"cte_est_m": COL_CTE_EST, "he_est_deg": COL_HE_EST}
+PAST_REAL_COLUMNS: dict[str, int] = {
+    "cte_est_m": COL_CTE_EST,
+    "he_est_deg": COL_HE_EST,
+    "he_out_deg": COL_HE_OUT,
+}
 TARGET_COLUMNS: dict[str, int] = {"y_cte_m": COL_Y_CTE, "y_he_deg": COL_Y_HE}
 STATIC_CAT_NAMES = ("period", "cloud")
 STATIC_REAL_NAMES = ("start_cte_m", "start_he_deg")
@@ -76,15 +82,17 @@ class History:
         return float(self._t[last] - self._t[first])
 
     def push(
-        self, t_ns: int, y_cte: float, y_he: float, cte_est_m: float, he_est_deg: float
+        self,
+        t_ns: int,
+        y_cte: float,
+        y_he: float,
+        cte_est_m: float,
+        he_est_deg: float,
+        he_out_deg: float,
     ) -> None:
         """Append one row at ``t_ns`` (non-decreasing). Non-finite rows are skipped."""
-        if not (
-            math.isfinite(y_cte)
-            and math.isfinite(y_he)
-            and math.isfinite(cte_est_m)
-            and math.isfinite(he_est_deg)
-        ):
+        row = (y_cte, y_he, cte_est_m, he_est_deg, he_out_deg)
+        if not all(math.isfinite(v) for v in row):
             return
         if self._t0_ns is None:
             self._t0_ns = t_ns
@@ -97,25 +105,21 @@ class History:
                 return
             if dt > self.max_gap_s:
                 self.reset()
-                self.push(t_ns, y_cte, y_he, cte_est_m, he_est_deg)
+                self.push(t_ns, *row)
                 return
             if dt < self.min_spacing_s and self._n >= 2:
                 # Too close to the previous row: replace it rather than grow.
-                self._write(last, t, y_cte, y_he, cte_est_m, he_est_deg)
+                self._write(last, t, row)
                 return
-        self._write(self._w, t, y_cte, y_he, cte_est_m, he_est_deg)
+        self._write(self._w, t, row)
         self._w = (self._w + 1) % cap
         self._n = min(self._n + 1, cap)
 
-    def _write(self, i: int, t: float, a: float, b: float, c: float, d: float) -> None:
+    def _write(self, i: int, t: float, row: tuple[float, ...]) -> None:
         self._version += 1
         j = i + self.cap
         self._t[i] = self._t[j] = t
-        v = self._v
-        v[0, i] = v[0, j] = a
-        v[1, i] = v[1, j] = b
-        v[2, i] = v[2, j] = c
-        v[3, i] = v[3, j] = d
+        self._v[:, i] = self._v[:, j] = row
 
     def window(
         self,

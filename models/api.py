@@ -15,11 +15,25 @@ import numpy as np
 QUANTILES: tuple[float, ...] = (0.005, 0.025, 0.05, 0.5, 0.95, 0.975, 0.995)
 
 
+def outward_heading_deg(cte_m, he_deg):
+    """The fused heading error toward the nearer runway edge, deg: ``he * sign(cte)`` (cte > 0
+    left of the centerline, he > 0 nose left), so > 0 while the aircraft closes on the edge it
+    is nearest and < 0 while it heads back; at 5 m/s, +3 deg is 0.26 m/s toward the edge.
+    Works on floats and arrays."""
+    return he_deg * np.sign(cte_m)
+
+
+# Past inputs computed from other columns: name -> (function, the dataset columns it reads).
+# The monitor computes the same from its fused state (companion/windows.py).
+DERIVED_PAST_REAL = {"he_out_deg": (outward_heading_deg, ("cte_act_m", "he_act_deg"))}
+
+
 @dataclass(frozen=True)
 class FeatureSchema:
     """Names (with units) and order of every model input.
 
-    Default for requirement ``cte``: target ``y_cte_m``; for ``he``: ``y_he_deg``.
+    Default for requirement ``cte``: target ``y_cte_m``; for ``he``: ``y_he_deg``. ``past_real``
+    names dataset columns or ``DERIVED_PAST_REAL`` inputs (e.g. ``he_out_deg``).
     """
 
     target: str
@@ -41,7 +55,8 @@ class Window(NamedTuple):
     """One forecasting input, unnormalised, in schema units.
 
     - ``y_past``: shape (k,), the safety metric at t-k+1..t.
-    - ``past_real``: shape (k, len(schema.past_real)), the estimator outputs at the same steps.
+    - ``past_real``: shape (k, len(schema.past_real)), the past inputs (by default the estimator
+      outputs) at the same steps.
     - ``static_cat``: shape (len(schema.static_cat),), int64 category codes.
     - ``static_real``: shape (len(schema.static_real),).
     """

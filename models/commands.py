@@ -37,6 +37,12 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     p.add_argument(
         "--y-noise-std", type=float, default=0.0, help="noise on past metric, target units"
     )
+    p.add_argument(
+        "--past-real",
+        default=None,
+        help="comma-separated past inputs (default: cte_est_m,he_est_deg; dataset columns or "
+        "he_out_deg, the fused heading toward the nearer edge)",
+    )
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     p.add_argument(
@@ -77,6 +83,7 @@ def _train(args: argparse.Namespace) -> int:
         seed=args.seed,
         device=args.device,
         y_noise_std=args.y_noise_std,
+        past_real=None if args.past_real is None else tuple(args.past_real.split(",")),
         max_train_windows=args.max_train_windows,
         max_val_windows=args.max_val_windows,
         steps_per_epoch=args.steps_per_epoch,

@@ -114,6 +114,8 @@ class TrainConfig:
       safety metric of training windows; each window draws its std uniformly from
       [0, y_noise_std]. Models the monitor's fused (GPS/heading) metric instead of the
       simulator's ground truth, at unknown but small noise levels.
+    - ``past_real``: the past inputs (``FeatureSchema.past_real``); None: the schema default,
+      the estimator outputs ``("cte_est_m", "he_est_deg")``.
     - ``device``: "cpu", "cuda" or "auto" (CUDA when present).
     - ``fit_on_train_val``: refit mode (the paper's final stage): fit on the training AND
       validation windows (pooled, then ``max_train_windows`` applies) for exactly ``epochs``
@@ -141,6 +143,7 @@ class TrainConfig:
     steps_per_epoch: int | None = None
     max_seconds: float | None = None
     y_noise_std: float = 0.0
+    past_real: tuple[str, ...] | None = None
     fit_on_train_val: bool = False
     num_threads: int | None = None
     progress: bool = True
@@ -164,6 +167,11 @@ class TrainConfig:
             ("device", self.device in ("cpu", "cuda", "auto"), "'cpu', 'cuda' or 'auto'"),
             ("patience", self.patience >= 1, "an integer >= 1"),
             ("y_noise_std", self.y_noise_std >= 0, ">= 0"),
+            (
+                "past_real",
+                self.past_real is None or (len(self.past_real) > 0 and all(self.past_real)),
+                "None or a non-empty tuple of input names",
+            ),
         )
         for name, ok, expected in checks:
             if not ok:

@@ -10,7 +10,7 @@ from __future__ import annotations
 import copy
 import math
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 import torch
@@ -113,6 +113,8 @@ def train(config: TrainConfig, dataset) -> TrainResult:
     rng = np.random.default_rng(config.seed)
     device = _device(config.device)
     schema = FeatureSchema.for_target(config.target)
+    if config.past_real is not None:
+        schema = replace(schema, past_real=tuple(config.past_real))
     k, h = config.context_length, config.horizon
     norm = Normalizer.fit(dataset, schema)
     train_all = make_windows(dataset, schema, k, h, Part.TRAIN)

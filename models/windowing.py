@@ -21,7 +21,7 @@ from enum import Enum
 
 import numpy as np
 
-from models.api import FeatureSchema, WindowBatch
+from models.api import DERIVED_PAST_REAL, FeatureSchema, WindowBatch
 from models.errors import ModelError
 
 SPLIT_FRACTIONS: tuple[float, float, float] = (0.7, 0.1, 0.2)
@@ -94,12 +94,26 @@ def _origins(n: int, k: int, h: int, part: Part) -> np.ndarray:
     return np.arange(lo, hi + 1, dtype=np.int64) if hi >= lo else np.zeros(0, np.int64)
 
 
+def _column(cols: dict, name: str) -> np.ndarray:
+    """A dataset column, or a derived past input computed from its columns."""
+    if name in cols:
+        return cols[name]
+    if name in DERIVED_PAST_REAL:
+        fn, needs = DERIVED_PAST_REAL[name]
+        missing = [c for c in needs if c not in cols]
+        if not missing:
+            return fn(*(cols[c] for c in needs))
+        raise ModelError(f"dataset has no column {missing[0]!r} needed for the input {name!r}")
+    raise ModelError(f"dataset has no column {name!r} required by the feature schema")
+
+
 def make_windows(dataset, schema: FeatureSchema, k: int, h: int, part: Part) -> WindowArrays:
     """All stride-1 windows of ``part`` in ``dataset`` (a ``sim.dataset.Dataset``)."""
     cols = dataset.columns
-    for name in (schema.target, *schema.past_real, *schema.static_cat, *schema.static_real):
+    for name in (schema.target, *schema.static_cat, *schema.static_real):
         if name not in cols:
             raise ModelError(f"dataset has no column {name!r} required by the feature schema")
+    past_cols = [_column(cols, c) for c in schema.past_real]
     off = dataset.offsets
     starts, origins, eps = [], [], []
     for i in range(len(off) - 1):
@@ -114,7 +128,7 @@ def make_windows(dataset, schema: FeatureSchema, k: int, h: int, part: Part) -> 
     past_idx = row[:, None] + np.arange(-k + 1, 1)[None, :]
     fut_idx = row[:, None] + np.arange(1, h + 1)[None, :]
     y = cols[schema.target].astype(np.float32)
-    past_real = np.stack([cols[c].astype(np.float32) for c in schema.past_real], axis=-1)
+    past_real = np.stack([c.astype(np.float32) for c in past_cols], axis=-1)
     static_cat = np.stack([cols[c].astype(np.int64) for c in schema.static_cat], axis=-1)
     static_real = np.stack([cols[c].astype(np.float32) for c in schema.static_real], axis=-1)
     return WindowArrays(
@@ -158,7 +172,7 @@ class Normalizer:
             return float(v.mean()), std if std > 1e-6 else 1.0
 
         ym, ys = stats(cols[schema.target][mask])
-        past = [stats(cols[c][mask]) for c in schema.past_real]
+        past = [stats(_column(cols, c)[mask]) for c in schema.past_real]
         first = off[:-1]
         static = [stats(cols[c][first]) for c in schema.static_real]
         return cls(

@@ -5,6 +5,7 @@ Not a test module (no ``test_`` prefix): imported by tests/unit/test_core_*.py a
 
 from __future__ import annotations
 
+import dataclasses
 import functools
 import math
 
@@ -22,10 +23,13 @@ class FakeForecaster:
     """Satisfies models.api.Forecaster: the median continues the last one-step trend of y, the
     band is +- sigma * sqrt(lead) Gaussian quantiles. Records every window it saw."""
 
-    def __init__(self, target: str, sigma: float = 0.2, horizon: int = 3, cm: int = 3):
-        self.spec = ForecastSpec(
-            "fake", target, horizon, cm, 1.0, QUANTILES, FeatureSchema.for_target(target)
-        )
+    def __init__(
+        self, target: str, sigma: float = 0.2, horizon: int = 3, cm: int = 3, past_real=None
+    ):
+        schema = FeatureSchema.for_target(target)
+        if past_real is not None:
+            schema = dataclasses.replace(schema, past_real=tuple(past_real))
+        self.spec = ForecastSpec("fake", target, horizon, cm, 1.0, QUANTILES, schema)
         self.sigma = sigma
         self.windows: list[Window] = []
         self._steps = np.arange(1, horizon + 1, dtype=float)[:, None]

@@ -15,15 +15,16 @@ torch.set_num_threads(1)
 
 @pytest.mark.parametrize("target", ["cte", "he"])
 def test_default_model_loads_and_forecasts_noncrossing_quantiles(target):
-    fc = models.load_default(target, schema=FeatureSchema.for_target(target))
-    same = models.load(f"default:{target}")
+    fc = models.load_default(target)
+    same = models.load(f"default:{target}", schema=fc.spec.schema)
     spec = fc.spec
+    assert spec.schema.target == FeatureSchema.for_target(target).target
     assert (spec.kind, spec.target, spec.horizon, spec.context_multiplier) == ("tft", target, 3, 3)
     assert spec.quantiles == QUANTILES and same.spec == spec
     k = spec.context_length
     window = Window(
         np.linspace(-3.0, -1.0, k, dtype=np.float32),
-        np.zeros((k, 2), np.float32),
+        np.zeros((k, len(spec.schema.past_real)), np.float32),
         np.array([0, 1]),
         np.array([1.0, -2.0], np.float32),
     )

@@ -1,8 +1,12 @@
 """Per-series 70/10/20 time split without look-ahead; normalisation from the train part only."""
 
-import numpy as np
+import dataclasses
 
-from models.api import FeatureSchema
+import numpy as np
+import pytest
+
+from models.api import FeatureSchema, outward_heading_deg
+from models.errors import ModelError
 from models.synthetic import make_dataset
 from models.windowing import Normalizer, Part, fingerprint, make_windows, split_bounds
 
@@ -50,3 +54,41 @@ def test_fingerprint_changes_with_the_data():
     ds1, ds2 = make_dataset(2, 30, seed=1), make_dataset(2, 30, seed=2)
     assert fingerprint(ds1) == fingerprint(make_dataset(2, 30, seed=1))
     assert fingerprint(ds1) != fingerprint(ds2)
+
+
+def test_outward_heading_is_positive_toward_the_nearer_edge():
+    """Rule: he_out = he * sign(cte): left of the centerline (cte > 0) nose left (he > 0) closes
+    on the left edge; right of it (cte < 0) nose right (he < 0) closes on the right edge."""
+    assert outward_heading_deg(3.0, 2.0) == 2.0
+    assert outward_heading_deg(-3.0, -2.0) == 2.0
+    assert outward_heading_deg(3.0, -2.0) == -2.0
+    assert outward_heading_deg(-3.0, 2.0) == -2.0
+    assert outward_heading_deg(0.0, 2.0) == 0.0
+
+
+def test_derived_input_is_computed_from_the_fused_columns():
+    """Rule: a schema input that is no dataset column but a derived one (he_out_deg) is
+    computed from its source columns, for the windows and the normaliser alike."""
+    ds = make_dataset(3, 50, seed=4)
+    schema = dataclasses.replace(
+        FeatureSchema.for_target("cte"), past_real=("cte_est_m", "he_out_deg")
+    )
+    te = make_windows(ds, schema, 9, 3, Part.TEST)
+    ep0 = ds.episode(0)
+    t = int(te.origin[0])
+    want = ep0["he_act_deg"] * np.sign(ep0["cte_act_m"])
+    assert np.allclose(te.past_real[0, :, 1], want[t - 8 : t + 1])
+    assert np.array_equal(te.past_real[0, :, 0], ep0["cte_est_m"][t - 8 : t + 1])
+    norm = Normalizer.fit(ds, schema)
+    a, _ = split_bounds(50)
+    tr = np.concatenate(
+        [(ds.episode(i)["he_act_deg"] * np.sign(ds.episode(i)["cte_act_m"]))[:a] for i in range(3)]
+    )
+    assert np.isclose(norm.past_mean[1], tr.astype(np.float64).mean())
+
+
+def test_unknown_input_names_the_missing_column():
+    ds = make_dataset(2, 30, seed=1)
+    schema = dataclasses.replace(FeatureSchema.for_target("cte"), past_real=("no_such_m",))
+    with pytest.raises(ModelError, match="no_such_m"):
+        make_windows(ds, schema, 9, 3, Part.TEST)
