@@ -56,7 +56,7 @@ from mavlink_io.samples import (
     Sample,
     SystemTime,
 )
-from models.api import Forecaster, outward_heading_deg
+from models.api import Forecaster
 
 
 class MonitorCore:
@@ -247,7 +247,8 @@ class MonitorCore:
                 abs(he_deg) - cfg.he.threshold,
                 cte_est,
                 he_est_deg,
-                outward_heading_deg(state.cte_m, he_deg),
+                state.cte_m,
+                he_deg,
             )
         metrics = []
         forecasts = []

@@ -1,7 +1,7 @@
 """Window builder: the control-rate history of one taxi run, resampled to a model's time step.
 
 The core pushes one row per control cycle (time, both safety metrics, both estimator outputs,
-the fused heading toward the nearer edge)
+the fused signed cte and he)
 into a fixed-size ring buffer; :meth:`History.window` samples it at ``t, t-dt, ..,
 t-(k-1)dt`` by linear interpolation, so the newest point of every window is the current cycle
 (no up-to-``dt`` lag from waiting for a grid tick). Rows closer than ``dt/20`` to the previous
@@ -19,21 +19,31 @@ import math
 
 import numpy as np
 
-from models.api import Window
+from models.api import DERIVED_PAST_REAL, ORIENTING_COLUMN, Window, toward_edge
 
 # Row layout of the history buffer.
 COL_Y_CTE = 0  # |cte| - thr, m
 COL_Y_HE = 1  # |he| - thr, deg
 COL_CTE_EST = 2  # estimator cte, m
 COL_HE_EST = 3  # estimator he, deg
-COL_HE_OUT = 4  # fused he toward the nearer edge, deg (models.api.outward_heading_deg)
-_NCOL = 5
+COL_CTE_ACT = 4  # fused cte, m (signed)
+COL_HE_ACT = 5  # fused he, deg (signed)
+_NCOL = 6
 
-# Model input names (models.api.FeatureSchema) -> history column.
-PAST_REAL_COLUMNS: dict[str, int] = {
+# Model input names (models.api.FeatureSchema) -> history column, or for a derived input
+# (models.api.DERIVED_PAST_REAL) (column, orienting column): the value is toward_edge of them.
+_RAW_COLUMNS = {
     "cte_est_m": COL_CTE_EST,
     "he_est_deg": COL_HE_EST,
-    "he_out_deg": COL_HE_OUT,
+    "cte_act_m": COL_CTE_ACT,
+    "he_act_deg": COL_HE_ACT,
+}
+PAST_REAL_COLUMNS: dict[str, int | tuple[int, int]] = {
+    **_RAW_COLUMNS,
+    **{
+        name: (_RAW_COLUMNS[src], _RAW_COLUMNS[ORIENTING_COLUMN])
+        for name, src in DERIVED_PAST_REAL.items()
+    },
 }
 TARGET_COLUMNS: dict[str, int] = {"y_cte_m": COL_Y_CTE, "y_he_deg": COL_Y_HE}
 STATIC_CAT_NAMES = ("period", "cloud")
@@ -88,10 +98,11 @@ class History:
         y_he: float,
         cte_est_m: float,
         he_est_deg: float,
-        he_out_deg: float,
+        cte_act_m: float,
+        he_act_deg: float,
     ) -> None:
         """Append one row at ``t_ns`` (non-decreasing). Non-finite rows are skipped."""
-        row = (y_cte, y_he, cte_est_m, he_est_deg, he_out_deg)
+        row = (y_cte, y_he, cte_est_m, he_est_deg, cte_act_m, he_act_deg)
         if not all(math.isfinite(v) for v in row):
             return
         if self._t0_ns is None:
@@ -127,14 +138,14 @@ class History:
         k: int,
         dt_s: float,
         target_col: int,
-        past_cols: tuple[int, ...],
+        past_cols: tuple[int | tuple[int, int], ...],
         static_cat: np.ndarray,
         static_real: np.ndarray,
     ) -> Window | None:
         """The model window ending at ``t_ns`` (normally the newest row), or None when the
         history does not reach back ``(k-1) dt`` or ``t_ns`` lies after the newest row.
 
-        Shapes: y_past (k,), past_real (k, len(past_cols)); the static arrays are passed through
+        ``past_cols``: PAST_REAL_COLUMNS values. Shapes: y_past (k,), past_real (k, len(past_cols)); the static arrays are passed through
         (the caller owns them and must not mutate them while the window is in use).
         """
         n = self._n
@@ -149,7 +160,7 @@ class History:
         y = grid_vals[target_col].copy()
         past = np.empty((k, len(past_cols)))
         for j, c in enumerate(past_cols):
-            past[:, j] = grid_vals[c]
+            past[:, j] = grid_vals[c] if isinstance(c, int) else toward_edge(*grid_vals[list(c)])
         return Window(y, past, static_cat, static_real)
 
     def _resample(self, t: float, k: int, dt_s: float, start: int, n: int) -> np.ndarray:

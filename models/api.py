@@ -15,17 +15,25 @@ import numpy as np
 QUANTILES: tuple[float, ...] = (0.005, 0.025, 0.05, 0.5, 0.95, 0.975, 0.995)
 
 
-def outward_heading_deg(cte_m, he_deg):
-    """The fused heading error toward the nearer runway edge, deg: ``he * sign(cte)`` (cte > 0
-    left of the centerline, he > 0 nose left), so > 0 while the aircraft closes on the edge it
-    is nearest and < 0 while it heads back; at 5 m/s, +3 deg is 0.26 m/s toward the edge.
-    Works on floats and arrays."""
-    return he_deg * np.sign(cte_m)
+def toward_edge(value, cte_m):
+    """``value`` oriented toward the nearer runway edge: ``value * sign(cte)`` (cte > 0 left of
+    the centerline, he > 0 nose left). For the fused heading error: > 0 while the aircraft
+    closes on the edge it is nearest, < 0 while it heads back (at 5 m/s, +3 deg is 0.26 m/s
+    toward the edge); for the estimator's cte: > 0 when the estimate puts the aircraft on its
+    true side, so the controller steers it back. Floats and arrays; 0 on the centerline."""
+    return value * np.sign(cte_m)
 
 
-# Past inputs computed from other columns: name -> (function, the dataset columns it reads).
-# The monitor computes the same from its fused state (companion/windows.py).
-DERIVED_PAST_REAL = {"he_out_deg": (outward_heading_deg, ("cte_act_m", "he_act_deg"))}
+# Past inputs derived from other columns: name -> the column that ``toward_edge`` orients by
+# the fused cte (``cte_act_m``). The model then sees every signed input in the frame of the
+# edge it is nearest, which the unsigned target (|cte| - 5) alone does not give it. The
+# monitor computes the same from its fused state (companion/windows.py).
+DERIVED_PAST_REAL: dict[str, str] = {
+    "he_out_deg": "he_act_deg",
+    "cte_est_out_m": "cte_est_m",
+    "he_est_out_deg": "he_est_deg",
+}
+ORIENTING_COLUMN = "cte_act_m"
 
 
 @dataclass(frozen=True)

@@ -21,7 +21,7 @@ from enum import Enum
 
 import numpy as np
 
-from models.api import DERIVED_PAST_REAL, FeatureSchema, WindowBatch
+from models.api import DERIVED_PAST_REAL, ORIENTING_COLUMN, FeatureSchema, WindowBatch, toward_edge
 from models.errors import ModelError
 
 SPLIT_FRACTIONS: tuple[float, float, float] = (0.7, 0.1, 0.2)
@@ -99,10 +99,10 @@ def _column(cols: dict, name: str) -> np.ndarray:
     if name in cols:
         return cols[name]
     if name in DERIVED_PAST_REAL:
-        fn, needs = DERIVED_PAST_REAL[name]
+        needs = (DERIVED_PAST_REAL[name], ORIENTING_COLUMN)
         missing = [c for c in needs if c not in cols]
         if not missing:
-            return fn(*(cols[c] for c in needs))
+            return toward_edge(cols[needs[0]], cols[needs[1]])
         raise ModelError(f"dataset has no column {missing[0]!r} needed for the input {name!r}")
     raise ModelError(f"dataset has no column {name!r} required by the feature schema")
 

@@ -154,18 +154,22 @@ def test_window_holds_estimator_outputs_in_degrees_and_static_covariates():
 
 def test_outward_heading_input_is_the_fused_heading_signed_by_the_fused_cte():
     """Rule: a model asking for ``he_out_deg`` gets he * sign(cte) of the fused state (> 0
-    while closing on the nearer edge), at the same steps as the other inputs."""
+    while closing on the nearer edge), ``cte_est_out_m`` the estimate times the same sign, at
+    the same steps as the other inputs."""
     cfg = default_config()
-    fc = FakeForecaster("cte", past_real=("cte_est_m", "he_out_deg"))
+    fc = FakeForecaster("cte", past_real=("cte_est_m", "he_out_deg", "cte_est_out_m"))
     core = MonitorCore(cfg, {Requirement.CTE: fc, Requirement.HE: FakeForecaster("he")}, lambda: 0)
     results = _run(core, taxi_run(duration_s=30.0, he_drift_degps=0.4, he_drift_start_s=5.0))
     last = next(r for r in reversed(results) if r.forecast(Requirement.CTE) is not None)
     cte, he = last.metric(Requirement.CTE).actual, last.metric(Requirement.HE).actual
     w = fc.windows[-1]
-    assert w.past_real.shape == (9, 2)
+    assert w.past_real.shape == (9, 3)
     assert abs(cte) > 1.0 and abs(he) > 1.0  # away from the centerline, heading off it
-    assert w.past_real[-1, 1] == pytest.approx(he * (1.0 if cte > 0 else -1.0), abs=1e-6)
-    assert w.past_real[-1, 0] == pytest.approx(last.metric(Requirement.CTE).estimated, abs=1e-6)
+    side = 1.0 if cte > 0 else -1.0
+    est = last.metric(Requirement.CTE).estimated
+    assert w.past_real[-1, 1] == pytest.approx(he * side, abs=1e-6)
+    assert w.past_real[-1, 0] == pytest.approx(est, abs=1e-6)
+    assert w.past_real[-1, 2] == pytest.approx(est * side, abs=1e-6)
 
 
 def test_gps_dropout_stops_forecasts_and_reports_stale_telemetry():

@@ -15,9 +15,7 @@ def _fill(h: History, t_end_s: float, hz: float, t0_s: float = 0.0):
     n = int(round((t_end_s - t0_s) * hz)) + 1
     for i in range(n):
         t = t0_s + i / hz
-        h.push(
-            int(round(t * 1e9)), t, -t, 10 * t, 100 + t, 1000 + t
-        )  # arange-like "obvious" series
+        h.push(int(round(t * 1e9)), t, -t, 10 * t, 100 + t, 1000 + t, -1.0)  # "obvious" series
 
 
 def _win(h: History, t_s: float, k: int = 9):
@@ -46,7 +44,7 @@ def test_no_window_until_the_context_is_covered():
     h = History(span_s=10.0, dt_s=1.0)
     _fill(h, 7.9, hz=10)
     assert _win(h, 7.9) is None  # needs (k-1) dt = 8 s
-    h.push(int(8.0e9), 8.0, -8.0, 80.0, 108.0, 1008.0)
+    h.push(int(8.0e9), 8.0, -8.0, 80.0, 108.0, 1008.0, -1008.0)
     assert _win(h, 8.0) is not None
 
 
@@ -78,7 +76,7 @@ def test_reset_forgets_the_previous_run():
 def test_non_finite_rows_are_skipped():
     h = History(span_s=10.0, dt_s=1.0)
     _fill(h, 9.0, hz=10)
-    h.push(int(9.05e9), float("nan"), 0.0, 0.0, 0.0, 0.0)
+    h.push(int(9.05e9), float("nan"), 0.0, 0.0, 0.0, 0.0, 0.0)
     w = _win(h, 9.0)
     assert np.isfinite(w.y_past).all()
 

@@ -5,7 +5,7 @@ import dataclasses
 import numpy as np
 import pytest
 
-from models.api import FeatureSchema, outward_heading_deg
+from models.api import FeatureSchema, toward_edge
 from models.errors import ModelError
 from models.synthetic import make_dataset
 from models.windowing import Normalizer, Part, fingerprint, make_windows, split_bounds
@@ -56,14 +56,14 @@ def test_fingerprint_changes_with_the_data():
     assert fingerprint(ds1) != fingerprint(ds2)
 
 
-def test_outward_heading_is_positive_toward_the_nearer_edge():
+def test_toward_edge_is_positive_toward_the_nearer_edge():
     """Rule: he_out = he * sign(cte): left of the centerline (cte > 0) nose left (he > 0) closes
     on the left edge; right of it (cte < 0) nose right (he < 0) closes on the right edge."""
-    assert outward_heading_deg(3.0, 2.0) == 2.0
-    assert outward_heading_deg(-3.0, -2.0) == 2.0
-    assert outward_heading_deg(3.0, -2.0) == -2.0
-    assert outward_heading_deg(-3.0, 2.0) == -2.0
-    assert outward_heading_deg(0.0, 2.0) == 0.0
+    assert toward_edge(2.0, 3.0) == 2.0  # (he, cte)
+    assert toward_edge(-2.0, -3.0) == 2.0
+    assert toward_edge(-2.0, 3.0) == -2.0
+    assert toward_edge(2.0, -3.0) == -2.0
+    assert toward_edge(2.0, 0.0) == 0.0
 
 
 def test_derived_input_is_computed_from_the_fused_columns():
@@ -71,7 +71,7 @@ def test_derived_input_is_computed_from_the_fused_columns():
     computed from its source columns, for the windows and the normaliser alike."""
     ds = make_dataset(3, 50, seed=4)
     schema = dataclasses.replace(
-        FeatureSchema.for_target("cte"), past_real=("cte_est_m", "he_out_deg")
+        FeatureSchema.for_target("cte"), past_real=("cte_est_m", "he_out_deg", "cte_est_out_m")
     )
     te = make_windows(ds, schema, 9, 3, Part.TEST)
     ep0 = ds.episode(0)
@@ -79,6 +79,8 @@ def test_derived_input_is_computed_from_the_fused_columns():
     want = ep0["he_act_deg"] * np.sign(ep0["cte_act_m"])
     assert np.allclose(te.past_real[0, :, 1], want[t - 8 : t + 1])
     assert np.array_equal(te.past_real[0, :, 0], ep0["cte_est_m"][t - 8 : t + 1])
+    est_out = ep0["cte_est_m"] * np.sign(ep0["cte_act_m"])
+    assert np.allclose(te.past_real[0, :, 2], est_out[t - 8 : t + 1])
     norm = Normalizer.fit(ds, schema)
     a, _ = split_bounds(50)
     tr = np.concatenate(
