@@ -26,6 +26,11 @@ Definitions (per requirement r, thresholds 5 m / 5 deg):
   warnings-only arm counts (as if the operator resumed after each one), the conservative
   count: with the action enabled at most the first one happens per run.
 
+- early prevention (``prevented_early``): a prevented violation whose first action request
+  came more than ``EARLY_S`` (10 s) before the disabled arm's violation: the stop answered an
+  earlier excursion that recovered and prevented this violation only by having stopped the
+  vehicle. Counted as prevented all the same; ``share_prevented_within_10s`` leaves them out.
+
 Uncertainty (additive ``*_ci95`` keys): Wilson score intervals for the prevented shares, exact
 (Garwood) Poisson intervals for the per-hour rates. The Poisson interval assumes independent
 events; ``scenarios_with_false_intervention`` shows whether they cluster in a few runs.
@@ -90,6 +95,21 @@ def scenarios_for(n: int, seed0: int, start_limit: float | None):
         return [sample_scenarios(1, seed0 + i)[0] for i in range(n)]
     lim = (-start_limit, start_limit)
     return sample_scenarios(n, seed0, ScenarioSpace(start_cte_m=lim, start_he_deg=lim))
+
+
+EARLY_S = 10.0
+
+
+def prevented_early(per_scenario: list[dict], req: str, min_forecastable_s: float) -> int:
+    """Prevented violations of ``req`` (``"cte"``/``"he"``) whose first action request came more
+    than EARLY_S before the disabled arm's violation, from ``per_scenario`` rows (module doc)."""
+    n = 0
+    for r in per_scenario:
+        t_v, first = r[f"off_{req}_violation_s"], r["first_request"]
+        if t_v is None or t_v < min_forecastable_s or first is None:
+            continue
+        n += r[f"on_{req}_violation_s"] is None and t_v - first[0] > EARLY_S
+    return n
 
 
 @dataclasses.dataclass(frozen=True)
@@ -219,6 +239,12 @@ def evaluate(
         }
         for seed, off, on in rows
     ]
+    for req in ("cte", "he"):
+        o = out[req]
+        early = prevented_early(out["per_scenario"], req, min_forecastable_s)
+        o["prevented_early"] = early
+        n = o["violations_preventable"]
+        o["share_prevented_within_10s"] = round((o["prevented"] - early) / n, 3) if n else None
     out["enabled_arm_simulated"] = sum(1 for r in rows if r[2] is not None)
     lat = sorted(x for _s, off, _on in rows for x in off.forecast_latency_ms)
     if lat:

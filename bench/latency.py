@@ -129,10 +129,11 @@ def _ours(kind: str, n: int) -> dict:
         params = PRESETS[kind]["paper"]
         module = build_module(kind, dims_for(spec), params)
         fc = TorchForecaster(module, spec, Normalizer.fit(ds, schema), params=params)
-    w = make_windows(ds, schema, K, H, Part.TEST)  # the model's own inputs
+    k, h = fc.spec.context_length, fc.spec.horizon  # the model's own window and inputs
+    w = make_windows(ds, schema, k, h, Part.TEST)
     window = Window(w.y_past[0], w.past_real[0], w.static_cat[0], w.static_real[0])
     out = fc.predict(window)
-    assert out.shape == (H, len(QUANTILES)) and np.all(np.diff(out, axis=-1) >= 0)
+    assert out.shape == (h, len(QUANTILES)) and np.all(np.diff(out, axis=-1) >= 0)
     res = _timed(lambda: fc.predict(window), n, warmup=max(200, n // 10))
     if kind == "tft":
         nc = _timed(lambda: fc.predict(window), n, warmup=200, before=fc.clear_cache)
@@ -145,7 +146,8 @@ def _ours(kind: str, n: int) -> dict:
         res["n_samples"] = fc.n_samples
     res["peak_rss_increase_mb"] = round(_peak_mb() - base, 1)
     if load_s is not None:
-        res["load_s"] = round(load_s, 3)  # models.load_default: read, verify, trace, freeze
+        res["load_s"] = round(load_s, 3)  # models.load_default: read, verify, build the engine
+        res["horizon"], res["context_length"], res["past_real"] = h, k, list(schema.past_real)
     return res
 
 

@@ -50,3 +50,29 @@ def test_wilson_interval_matches_hand_computed_cases():
 
 def test_wilson_interval_is_none_without_trials():
     assert wilson_ci95(0, 0) is None
+
+
+def _row(off_v, first_t, on_v):
+    return {
+        "off_cte_violation_s": off_v,
+        "on_cte_violation_s": on_v,
+        "first_request": None if first_t is None else [first_t, "cte"],
+    }
+
+
+def test_prevented_early_counts_only_prevented_violations_answered_over_10s_before():
+    """Rule: a prevented violation whose first action came > 10 s before it is 'early'; one
+    acted on 10 s or less before, one not prevented, one without action, and one before the
+    forecastable time are not."""
+    from bench.closed_loop import prevented_early
+
+    rows = [
+        _row(100.0, 20.0, None),  # stopped 80 s before: early
+        _row(100.0, 95.0, None),  # timely
+        _row(100.0, 90.0, None),  # exactly 10 s: timely
+        _row(100.0, 20.0, 130.0),  # not prevented
+        _row(100.0, None, None),  # no action at all
+        _row(5.0, 0.0, None),  # before the forecastable time (10 s)
+        _row(None, 20.0, None),  # nominal run
+    ]
+    assert prevented_early(rows, "cte", 10.0) == 1
