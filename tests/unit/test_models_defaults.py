@@ -19,7 +19,8 @@ def test_default_model_loads_and_forecasts_noncrossing_quantiles(target):
     same = models.load(f"default:{target}", schema=fc.spec.schema)
     spec = fc.spec
     assert spec.schema.target == FeatureSchema.for_target(target).target
-    assert (spec.kind, spec.target, spec.horizon, spec.context_multiplier) == ("tft", target, 3, 3)
+    h, cm = {"cte": (5, 2), "he": (3, 3)}[target]  # models/defaults/__init__.py
+    assert (spec.kind, spec.target, spec.horizon, spec.context_multiplier) == ("tft", target, h, cm)
     assert spec.quantiles == QUANTILES and same.spec == spec
     k = spec.context_length
     window = Window(
@@ -29,7 +30,7 @@ def test_default_model_loads_and_forecasts_noncrossing_quantiles(target):
         np.array([1.0, -2.0], np.float32),
     )
     out = fc.predict(window)
-    assert out.shape == (3, len(QUANTILES)) and np.all(np.isfinite(out))
+    assert out.shape == (h, len(QUANTILES)) and np.all(np.isfinite(out))
     assert np.all(np.diff(out, axis=-1) >= 0)
 
 
@@ -40,3 +41,13 @@ def test_default_model_ships_its_evaluation_on_an_unseen_seed(target):
     assert report["data"]["seed"] != meta["data_seed"]  # held-out seed, never trained on
     assert set(report["violation"]) == {"0.5", "0.95", "0.975", "0.995"}
     assert (DEFAULTS_DIR / f"tft_{target}.pt").stat().st_size < 8 * 2**20
+
+
+@pytest.mark.parametrize("target", ["cte", "he"])
+def test_the_live_monitor_can_serve_the_shipped_model(target):
+    """Rule: every input the shipped model asks for is one the live history produces."""
+    from companion.decisions import Requirement
+    from companion.slots import check_spec
+
+    fc = models.load_default(target)
+    assert check_spec(Requirement(target), fc, 0.995) is None
