@@ -4,6 +4,8 @@
 of a seed-0 state-160 TFT, recorded with the module code before the inference rewrite (commit
 d717e27): the reparametrised module (contexts projected once per episode, variables-first
 grouped GRNs, folded attention maps) must reproduce them within 1e-5, eager and optimised.
+The shipped cte model's windows and outputs were re-recorded when it was replaced (stop 9:
+h = 5, k = 10, oriented inputs), with its eager outputs from the code of that commit.
 """
 
 from pathlib import Path
@@ -26,12 +28,18 @@ REF = np.load(Path(__file__).parent / "data" / "tft_reference.npz")
 TOL = 1e-5
 
 
-def _batch() -> WindowBatch:
-    return WindowBatch(REF["y_past"], REF["past_real"], REF["static_cat"], REF["static_real"])
+_FIELDS = ("y_past", "past_real", "static_cat", "static_real")
 
 
-def _windows():
-    b = _batch()
+def _batch(model: str = "") -> WindowBatch:
+    """The six reference windows; a model with its own window and inputs (the shipped cte model:
+    k = 10, five past inputs) has its own, stored under ``default_cte_<field>``."""
+    pre = f"{model}_" if model and f"{model}_y_past" in REF.files else ""
+    return WindowBatch(*(REF[pre + f] for f in _FIELDS))
+
+
+def _windows(model: str = ""):
+    b = _batch(model)
     return [
         Window(b.y_past[i], b.past_real[i], b.static_cat[i], b.static_real[i]) for i in range(6)
     ]
@@ -41,9 +49,10 @@ def _windows():
 def test_shipped_default_reproduces_its_recorded_outputs_eager_and_optimised(target):
     fc = models.load_default(target)
     want = REF[f"default_{target}"]
-    np.testing.assert_allclose(fc.eager_predict_batch(_batch()), want, atol=TOL, rtol=0)
-    np.testing.assert_allclose(fc.predict_batch(_batch()), want, atol=TOL, rtol=0)
-    for i, w in enumerate(_windows()):  # single-window path with the static-context cache
+    batch = _batch(f"default_{target}")
+    np.testing.assert_allclose(fc.eager_predict_batch(batch), want, atol=TOL, rtol=0)
+    np.testing.assert_allclose(fc.predict_batch(batch), want, atol=TOL, rtol=0)
+    for i, w in enumerate(_windows(f"default_{target}")):  # single-window path, static cache
         np.testing.assert_allclose(fc.predict(w), want[i], atol=TOL, rtol=0)
 
 
