@@ -145,8 +145,9 @@ class History:
         """The model window ending at ``t_ns`` (normally the newest row), or None when the
         history does not reach back ``(k-1) dt`` or ``t_ns`` lies after the newest row.
 
-        ``past_cols``: PAST_REAL_COLUMNS values. Shapes: y_past (k,), past_real (k, len(past_cols)); the static arrays are passed through
-        (the caller owns them and must not mutate them while the window is in use).
+        ``past_cols``: PAST_REAL_COLUMNS values. Shapes: y_past (k,), past_real (k,
+        len(past_cols)); the static arrays are passed through (the caller owns them and must
+        not mutate them while the window is in use).
         """
         n = self._n
         if n == 0 or self._t0_ns is None:
@@ -160,7 +161,10 @@ class History:
         y = grid_vals[target_col].copy()
         past = np.empty((k, len(past_cols)))
         for j, c in enumerate(past_cols):
-            past[:, j] = grid_vals[c] if isinstance(c, int) else toward_edge(*grid_vals[list(c)])
+            if isinstance(c, int):
+                past[:, j] = grid_vals[c]
+            else:  # derived: (value column, orienting column)
+                past[:, j] = toward_edge(grid_vals[c[0]], grid_vals[c[1]])
         return Window(y, past, static_cat, static_real)
 
     def _resample(self, t: float, k: int, dt_s: float, start: int, n: int) -> np.ndarray:

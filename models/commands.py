@@ -40,8 +40,8 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     p.add_argument(
         "--past-real",
         default=None,
-        help="comma-separated past inputs (default: cte_est_m,he_est_deg; dataset columns or "
-        "he_out_deg, the fused heading toward the nearer edge)",
+        help="comma-separated past inputs (default: cte_est_m,he_est_deg): dataset columns or "
+        "the derived he_out_deg, cte_est_out_m, he_est_out_deg (oriented toward the nearer edge)",
     )
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")
