@@ -3,7 +3,7 @@ monitor prevents, how often it intervenes on nominal runs, and its lead time.
 
     python -m bench.closed_loop --json [--scenarios 60] [--seed0 5000] [--profile ardupilot-rover]
 
-In-process, no sockets (companion/sim_driver.py): the emulator's world and telemetry builder,
+In-process, no sockets (harness/sim_driver.py): the emulator's world and telemetry builder,
 MAVLink 2 bytes through the same Decoder, the same MonitorCore and ActionDispatcher as the live
 app, the emulator's command semantics (HOLD/disarm brake, MANUAL: pilot after 1 s). Scenario i
 runs on world seed ``seed0 + i``; scenarios are an LHS draw whose start |cte| and |he| are
@@ -141,7 +141,7 @@ def evaluate(
     for bench.policy_sweep."""
     from bench.policy_sweep import record
     from companion.decisions import Requirement
-    from companion.sim_driver import run_closed_loop, world_outcome
+    from harness.sim_driver import run_closed_loop, world_outcome
 
     scen = scenarios_for(n, seed0, start_limit)
     rows = []
@@ -344,7 +344,7 @@ def main(argv=None) -> int:
         "bench": "closed_loop",
         "in_process": True,
         "note": "no sockets; same Decoder, MonitorCore, ActionDispatcher and emulator command "
-        "semantics as the live loop (companion/sim_driver.py)",
+        "semantics as the live loop (harness/sim_driver.py)",
         "scenarios": args.scenarios,
         "seeds": [args.seed0, args.seed0 + args.scenarios - 1],
         "start_limit": limit,

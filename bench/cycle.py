@@ -76,10 +76,10 @@ def _live_cpu_share(seconds: float, test_forecaster: bool, config: str | None):
     emulator, measured over ``seconds`` after a start-up pause."""
     import psutil
 
-    from companion.demo import free_udp_port
+    from harness.demo import free_udp_port
 
     port = free_udp_port()
-    mon_cmd = [sys.executable, "-m", "companion.cli", "--conn", f"udpin:127.0.0.1:{port}"]
+    mon_cmd = [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}"]
     mon_cmd += ["--quiet", "--max-seconds", str(seconds + 60)]
     if config:
         mon_cmd += ["--config", config]

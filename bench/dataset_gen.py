@@ -26,7 +26,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--workers", type=int, default=None)
     args = ap.parse_args(argv)
 
-    from sim.dataset import save_dataset
+    from models.dataset import save_dataset
     from sim.generate import generate_dataset
     from sim.stats import dataset_stats
 

@@ -3,7 +3,7 @@
     python -m bench.policy_sweep --json [--scenarios 60] [--profile ardupilot-rover]
 
 1. Records every control cycle's forecasts and metrics of the warnings-only closed loop
-   (companion/sim_driver.py: the same world, decoder and MonitorCore as the live loop) once
+   (harness/sim_driver.py: the same world, decoder and MonitorCore as the live loop) once
    per scenario: with no action the world never feels the monitor, so these inputs do not
    depend on the policy.
 2. For each policy in the grid, replays ``companion.policy.RequirementPolicy`` over those
@@ -54,7 +54,7 @@ _NOT_POLICY = ("he_intervene",)  # RequirementConfig.intervene of he, not a Poli
 def record(seed, scenario, cfg, forecasters):
     """The warnings-only run and its per-cycle policy inputs {req: [(t, Forecast|None, Metric,
     reason)]} plus episode ends."""
-    from companion.sim_driver import run_closed_loop
+    from harness.sim_driver import run_closed_loop
 
     rows: list = []
 
@@ -146,7 +146,7 @@ def _onset(alerts, req: str, t_v: float):
 def score(
     recs, pcfg, action: str, min_forecastable_s: float, cache: dict, he_intervene: bool = True
 ) -> dict:
-    from companion.sim_driver import world_outcome
+    from harness.sim_driver import world_outcome
 
     res = {"cte": [0, 0, []], "he": [0, 0, []]}  # preventable, prevented, leads
     nominal_h = 0.0

@@ -30,8 +30,8 @@ from companion.config import (
 )
 from companion.decisions import Requirement
 from companion.errors import ConfigError
-from companion.geometry import KMWH_04, Runway
 from companion.scenario import CloudCover, PeriodOfDay
+from geometry import KMWH_04, Runway
 from models.api import QUANTILES
 
 _MISSING = object()

@@ -1,10 +1,9 @@
-"""This room's part of the `companion` CLI (see companion/cli.py).
+"""This room's part of the `companion` CLI (see cli/main.py).
 
-- ``companion --conn udp:14550 [--config configs/monitor.yaml] [--log out.jsonl]
-  [--record out.tlog] [--mcap out.mcap] [--no-action] ...``: the live monitor (top-level
-  options; no subcommand). Without ``--conn`` and without a subcommand: help, status 2.
-- ``companion demo [--seed S] [--speedup X] [--json] [--no-action] [--plot out.png]``: the
-  emulator and the monitor together on loopback, on a scenario that goes wrong.
+``companion --conn udp:14550 [--config configs/monitor.yaml] [--log out.jsonl]
+[--record out.tlog] [--mcap out.mcap] [--no-action] ...``: the live monitor (top-level
+options; no subcommand). Without ``--conn`` and without a subcommand: help, status 2.
+(``companion demo`` is harness/commands.py's: it needs the simulator.)
 """
 
 from __future__ import annotations
@@ -14,7 +13,7 @@ import sys
 
 
 def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersAction) -> None:
-    """Register the live monitor's top-level options on ``parser`` and ``demo`` on ``sub``."""
+    """Register the live monitor's top-level options on ``parser`` (``sub`` unused)."""
     live = parser.add_argument_group("live monitor (no subcommand)")
     live.add_argument(
         "--conn",
@@ -23,7 +22,7 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
         help="run the live monitor on this MAVLink link: udp:14550, udpin:HOST:PORT, "
         "udpout:HOST:PORT, tcp:HOST:PORT, tcpin:PORT, /dev/ttyACM0:57600",
     )
-    _common_monitor_options(live, prefix="live_")
+    common_monitor_options(live, prefix="live_")
     live.add_argument(
         "--log", dest="live_log", metavar="OUT.jsonl", help="JSONL log of every cycle"
     )
@@ -71,30 +70,9 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     )
     parser.set_defaults(func=lambda a: _live(a, parser))
 
-    d = sub.add_parser("demo", help="emulator + monitor on loopback, on a scenario that goes wrong")
-    d.add_argument(
-        "--seed", type=int, default=None, help="scenario seed (default: a violating one)"
-    )
-    d.add_argument(
-        "--speedup", type=float, default=None, help="simulated s per wall s (default 2.5)"
-    )
-    d.add_argument("--json", action="store_true", help="print the summary as one JSON object")
-    d.add_argument("--plot", metavar="OUT.png", help="plot file (default demo.png)")
-    d.add_argument(
-        "--profile",
-        choices=("ardupilot-plane", "ardupilot-rover"),
-        default=None,
-        help="autopilot the emulator imitates, with its default action (default: "
-        "ardupilot-rover, HOLD; ardupilot-plane: MANUAL with a simulated pilot)",
-    )
-    d.add_argument("--port", type=int, default=0, help="UDP port on 127.0.0.1 (default: free)")
-    d.add_argument("--log", metavar="OUT.jsonl", help="JSONL cycle log of the monitor")
-    d.add_argument("--duration", type=float, default=None, help="simulated seconds to run")
-    _common_monitor_options(d, prefix="")
-    d.set_defaults(func=_demo)
 
-
-def _common_monitor_options(p, prefix: str) -> None:
+def common_monitor_options(p, prefix: str) -> None:
+    """--config, --no-action, --test-forecaster (shared with ``companion demo``)."""
     p.add_argument("--config", dest=prefix + "config", metavar="MONITOR.yaml", help="config file")
     p.add_argument(
         "--no-action",
@@ -111,7 +89,7 @@ def _common_monitor_options(p, prefix: str) -> None:
     )
 
 
-def _load_config(path: str | None):
+def load_config_arg(path: str | None):
     from companion.config import default_config, load_config
 
     return load_config(path) if path else default_config()
@@ -162,7 +140,7 @@ def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
     from companion.app import LiveMonitor, LiveOptions, format_cycle, load_forecasters
     from companion.config import to_yaml
 
-    cfg = _load_config(args.live_config)
+    cfg = load_config_arg(args.live_config)
     if not args.live_test_forecaster:
         from models.runtime import set_threads
 
@@ -212,37 +190,4 @@ def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
         d["models"] = names
         Path(args.live_summary).write_text(json.dumps(d, indent=1))
     print(summary.line(), flush=True)
-    return 0
-
-
-def _demo(args: argparse.Namespace) -> int:
-    import json
-
-    from companion.demo import DemoOptions, run_demo
-
-    cfg = _load_config(args.config)
-    if not args.test_forecaster:
-        from models.runtime import set_threads
-
-        # One thread: torch's default (all cores) oversubscribes a shared CPU, and a forecast
-        # that takes longer than dt / speed-up breaks the monitor's windows.
-        set_threads(1)
-    opts = DemoOptions(
-        seed=args.seed,
-        speedup=args.speedup,
-        action_enabled=not args.no_action,
-        profile=args.profile,
-        port=args.port,
-        plot=args.plot or "demo.png",
-        log=args.log,
-        duration_s=args.duration,
-        test_forecaster=args.test_forecaster,
-        live_lines=not args.json,
-    )
-    result = run_demo(cfg, opts)
-    if args.json:
-        print(json.dumps(result.to_json_dict()), flush=True)
-    else:
-        for line in result.summary_lines():
-            print(line, flush=True)
     return 0

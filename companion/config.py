@@ -20,8 +20,8 @@ from typing import TYPE_CHECKING, Any
 
 from companion.decisions import Requirement
 from companion.errors import ConfigError
-from companion.geometry import KMWH_04, Runway
 from companion.scenario import CloudCover, PeriodOfDay
+from geometry import KMWH_04, Runway
 from mavlink_io.profiles import PROFILES, AutopilotProfile, StopAction
 
 if TYPE_CHECKING:  # pymavlink is imported only when a mapping is built

@@ -5,7 +5,7 @@ Two constant-velocity Kalman filters (filterpy's equations written out in floats
 heading are measured by different sensors:
 
 - lateral: x = [cte_m, cte_rate_mps], fed by GLOBAL_POSITION_INT (position through
-  companion.geometry, velocity projected on the runway's left normal), z = [cte, cte_rate];
+  geometry, velocity projected on the runway's left normal), z = [cte, cte_rate];
 - heading: x = [he_rad, he_rate_radps], fed by ATTITUDE yaw, else GLOBAL_POSITION_INT hdg,
   else VFR_HUD heading (a lower-priority source is used only while the better one is silent,
   because the sources are correlated and must not be double-counted).
@@ -26,7 +26,7 @@ import numpy as np
 
 from companion.config import FusionConfig
 from companion.decisions import FusedState
-from companion.geometry import Runway
+from geometry import Runway
 
 _NS = 1e-9
 _HEADING_SOURCE_TIMEOUT_NS = 1_000_000_000  # a better heading source silent this long -> next

@@ -20,8 +20,8 @@ from enum import Enum
 
 from companion.config import ScenarioConfig, TrackerConfig
 from companion.decisions import EpisodeInfo, FusedState
-from companion.geometry import Runway
 from companion.scenario import CloudCover, PeriodOfDay, Scenario
+from geometry import Runway
 
 _NS_PER_DAY = 86_400 * 10**9
 

@@ -1,4 +1,4 @@
-"""Subcommands this room contributes to the `companion` CLI (see companion/cli.py).
+"""Subcommands this room contributes to the `companion` CLI (see cli/main.py).
 
 - ``companion train --model KIND --target {cte,he} --data PATH --horizon 3
   --context-multiplier 3 --out PATH [--epochs --batch-size --lr --grad-clip --preset --seed ...]``
@@ -71,8 +71,8 @@ def _train(args: argparse.Namespace) -> int:
 
     from models.artifact import save
     from models.config import TrainConfig
+    from models.dataset import load_dataset
     from models.train import train
-    from sim.dataset import load_dataset
 
     cfg = TrainConfig.paper(
         args.model,
@@ -127,8 +127,8 @@ def _evaluate(args: argparse.Namespace) -> int:
     import torch
 
     from models.artifact import load, resolve
+    from models.dataset import load_dataset
     from models.evaluate import evaluate
-    from sim.dataset import load_dataset
 
     if args.threads:
         torch.set_num_threads(args.threads)

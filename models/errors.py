@@ -7,3 +7,7 @@ class ModelError(Exception):
 
 class ArtifactError(ModelError):
     """A model file is corrupt, from another version, or does not match the live inputs."""
+
+
+class DatasetError(ModelError):
+    """A dataset file is missing, truncated, foreign or does not match the schema."""

@@ -129,7 +129,7 @@ def evaluate(
     model_info: dict | None = None,
     data_info: dict | None = None,
 ) -> EvalReport:
-    """Score ``forecaster`` on the test part of ``dataset`` (a ``sim.dataset.Dataset``).
+    """Score ``forecaster`` on the test part of ``dataset`` (a ``models.dataset.Dataset``).
 
     ``y_noise_std`` (target units) perturbs the past metric fed to the forecaster and to the
     baselines (noise ablation); the truth is never perturbed.

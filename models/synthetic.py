@@ -11,8 +11,8 @@ import numpy as np
 
 
 def make_dataset(n_episodes: int = 8, n_steps: int = 60, seed: int = 0, dt_s: float = 1.0):
-    """A ``sim.dataset.Dataset`` of ``n_episodes`` x ``n_steps`` rows."""
-    from sim.dataset import CTE_THRESHOLD_M, HE_THRESHOLD_DEG, Dataset
+    """A ``models.dataset.Dataset`` of ``n_episodes`` x ``n_steps`` rows."""
+    from models.dataset import CTE_THRESHOLD_M, HE_THRESHOLD_DEG, Dataset
 
     rng = np.random.default_rng(seed)
     rows: dict[str, list[np.ndarray]] = {}

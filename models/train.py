@@ -99,7 +99,7 @@ def _mean_loss(module, data: dict[str, torch.Tensor], batch_size: int) -> float:
 
 
 def train(config: TrainConfig, dataset) -> TrainResult:
-    """Train ``config.kind`` for ``config.target`` on ``dataset`` (``sim.dataset.Dataset``).
+    """Train ``config.kind`` for ``config.target`` on ``dataset`` (``models.dataset.Dataset``).
 
     Windows: train part for fitting, validation part for early stopping (see windowing).
     Returns the best-validation forecaster (optimised inference path built). With

@@ -108,7 +108,7 @@ def _column(cols: dict, name: str) -> np.ndarray:
 
 
 def make_windows(dataset, schema: FeatureSchema, k: int, h: int, part: Part) -> WindowArrays:
-    """All stride-1 windows of ``part`` in ``dataset`` (a ``sim.dataset.Dataset``)."""
+    """All stride-1 windows of ``part`` in ``dataset`` (a ``models.dataset.Dataset``)."""
     cols = dataset.columns
     for name in (schema.target, *schema.static_cat, *schema.static_real):
         if name not in cols:

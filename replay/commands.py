@@ -1,9 +1,13 @@
-"""Subcommands this room contributes to the `companion` CLI (see companion/cli.py).
+"""Subcommands this room contributes to the `companion` CLI (see cli/main.py).
 
 ``companion replay FILE [FILE ...] [--report DIR] [--model PATH ...] [--quantile Q]
 [--speed X] [--config YAML]``: replay logs through the monitor core, score the warnings against
 the log's own ground truth, and (with ``--report``) write summary.json, timeline.png,
 monitor.mcap and the effective config. Prints the (aggregate) summary as one JSON object.
+
+``companion dataset from-logs LOG [LOG ...] --out PATH [--config monitor.yaml]``: a training
+dataset from flight logs (``replay.from_logs.run``), in the ``dataset`` group sim/commands.py
+registers (cli/main.py registers sim's commands before this room's).
 """
 
 import argparse
@@ -54,6 +58,25 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
         help="progress bar (default: when stderr is a terminal)",
     )
     p.set_defaults(func=_replay)
+
+    f = _subcommands(sub.choices["dataset"]).add_parser(
+        "from-logs", help="build a dataset from flight logs (tlog, MCAP)"
+    )
+    f.add_argument("logs", nargs="+", metavar="LOG", help="tlog or MCAP files")
+    f.add_argument("--out", required=True, help="output Parquet file")
+    f.add_argument("--config", default=None, help="monitor.yaml (runway, estimator topics)")
+    f.set_defaults(func=_from_logs)
+
+
+def _subcommands(group: argparse.ArgumentParser) -> argparse._SubParsersAction:
+    """The subcommand action of a command group another room registered."""
+    return next(a for a in group._actions if isinstance(a, argparse._SubParsersAction))
+
+
+def _from_logs(args: argparse.Namespace) -> int:
+    from replay.from_logs import run
+
+    return run(args)
 
 
 def _replay(args: argparse.Namespace) -> int:

@@ -1,7 +1,7 @@
 """``companion dataset from-logs LOG [LOG ...] --out PATH [--config monitor.yaml]``.
 
 Flight logs that carry the learned component's outputs become a training dataset of the
-simulator's schema (``sim.dataset``, schema v1), so users can train on their own runs.
+simulator's schema (``models.dataset``, schema v1), so users can train on their own runs.
 
 How each log is read: its samples go through the monitor core exactly as in a replay (same
 decoder, fusion and episode tracker, requirements switched off so no model is needed). The
@@ -110,8 +110,8 @@ def _resample(run: dict) -> dict[str, np.ndarray]:
 
 
 def dataset_from_logs(paths: Sequence[str | Path], cfg: MonitorConfig):
-    """A ``sim.dataset.Dataset`` (schema v1, dt 1 s) from the taxi runs of ``paths``."""
-    from sim.dataset import CTE_THRESHOLD_M, HE_THRESHOLD_DEG, Dataset
+    """A ``models.dataset.Dataset`` (schema v1, dt 1 s) from the taxi runs of ``paths``."""
+    from models.dataset import CTE_THRESHOLD_M, HE_THRESHOLD_DEG, Dataset
 
     rw = cfg.runway
     eps: list[tuple[object, dict[str, np.ndarray]]] = []
@@ -163,7 +163,7 @@ def run(args) -> int:
     """Handler of ``companion dataset from-logs`` (parser registered in sim/commands.py)."""
     import json
 
-    from sim.dataset import save_dataset
+    from models.dataset import save_dataset
 
     cfg = load_config(args.config) if args.config else default_config()
     ds = dataset_from_logs(args.logs, cfg)

@@ -14,8 +14,8 @@ import math
 from collections.abc import Iterator
 from pathlib import Path
 
-from companion.geometry import KMWH_04, Runway
 from companion.scenario import CloudCover, PeriodOfDay, Scenario
+from geometry import KMWH_04, Runway
 from mavlink_io._mav import encode, mavlink, new_codec
 
 # 2026-06-15 21:00:00 UTC: about 13:00 local solar time at KMWH (lon -119.3), afternoon.

@@ -1,6 +1,6 @@
 """Ground truth from the log itself: the actual cte and he of every recorded position.
 
-The log's GLOBAL_POSITION_INT positions go through ``companion.geometry`` (the one definition
+The log's GLOBAL_POSITION_INT positions go through ``geometry`` (the one definition
 of signs) to the runway frame; the heading is the latest ATTITUDE yaw at or before the fix
 (float radians on the wire), else the fix's own ``hdg`` (centidegrees), else VFR_HUD heading
 (whole degrees). Fixes with no heading from any of them are dropped.
@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.geometry import Runway
+from geometry import Runway
 from mavlink_io.samples import Attitude, HudSample, PositionFix, Sample
 
 

@@ -1,13 +1,12 @@
-"""Subcommands this room contributes to the `companion` CLI (see companion/cli.py).
+"""Subcommands this room contributes to the `companion` CLI (see cli/main.py).
 
 - ``companion dataset generate --scenarios N --seed S --out PATH [--workers W]``
 - ``companion dataset stats PATH [--json]``
-- ``companion dataset from-logs LOG [LOG ...] --out PATH [--config monitor.yaml]``
-  (implemented by ``replay.from_logs.run``)
+  (``companion dataset from-logs`` is replay/commands.py's, in this ``dataset`` group)
 - ``companion sim --seed S [--plot out.png] [--json]`` one offline episode; with ``--conn`` the
   live MAVLink emulator (``sim.emulator.run``) on the same world.
 
-Handlers import their heavy modules lazily; user mistakes raise SimError/DatasetError.
+Handlers import their heavy modules lazily; user mistakes raise SimError (a bad dataset file: models.errors.DatasetError).
 """
 
 from __future__ import annotations
@@ -39,12 +38,6 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     s.add_argument("--json", action="store_true", help="print one JSON object")
     s.set_defaults(func=_stats)
 
-    f = ds_sub.add_parser("from-logs", help="build a dataset from flight logs (tlog, MCAP)")
-    f.add_argument("logs", nargs="+", metavar="LOG", help="tlog or MCAP files")
-    f.add_argument("--out", required=True, help="output Parquet file")
-    f.add_argument("--config", default=None, help="monitor.yaml (runway, estimator topics)")
-    f.set_defaults(func=_from_logs)
-
     p = sub.add_parser("sim", help="one simulated taxi run (offline), or the MAVLink emulator")
     p.add_argument("--seed", type=int, default=0, help="scenario and error seed (0)")
     p.add_argument("--period", choices=("morning", "afternoon", "night"), help="override")
@@ -67,7 +60,7 @@ def _missing_action(p: argparse.ArgumentParser) -> int:
 
 
 def _generate(args: argparse.Namespace) -> int:
-    from sim.dataset import save_dataset
+    from models.dataset import save_dataset
     from sim.generate import generate_dataset
 
     t0 = time.perf_counter()
@@ -81,7 +74,7 @@ def _generate(args: argparse.Namespace) -> int:
 
 
 def _stats(args: argparse.Namespace) -> int:
-    from sim.dataset import load_dataset
+    from models.dataset import load_dataset
     from sim.stats import dataset_stats
 
     st = dataset_stats(load_dataset(args.path))
@@ -101,20 +94,6 @@ def _stats(args: argparse.Namespace) -> int:
                 f"he sd {e['he_err_sd_deg']:.2f} deg, corr {e['err_corr']:.2f}"
             )
     return 0
-
-
-def _from_logs(args: argparse.Namespace) -> int:
-    try:
-        from replay.from_logs import run
-    except ModuleNotFoundError as exc:
-        if exc.name not in ("replay.from_logs", "replay"):
-            raise
-        from sim.errors import SimError
-
-        raise SimError(
-            "dataset from-logs is not available in this build (no replay.from_logs)"
-        ) from None
-    return run(args)
 
 
 def _sim(args: argparse.Namespace) -> int:

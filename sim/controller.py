@@ -7,7 +7,7 @@ Steering law (NASA ULI X-Plane simulator, used by the ACT study):
 Sign check. In the study's Dubins model the state evolves as ``cte' = v sin(he)`` and
 ``he' = (v / L) tan(steering)``: a positive heading error moves the aircraft towards positive
 cte, and a positive steering angle turns it towards positive he. Our convention (cte > 0 left of
-the centerline, he > 0 nose left, companion/geometry.py, the same as TinyTaxiNet's) has exactly
+the centerline, he > 0 nose left, geometry/runway.py, the same as TinyTaxiNet's) has exactly
 the same structure provided the steering angle is measured positive to the LEFT
 (counter-clockwise): nose left moves the aircraft left (cte grows), steering left turns the nose
 left (he grows). With that sign the law is used verbatim. Linearised at v = 5 m/s, L = 5 m:

@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from companion.scenario import CloudCover, PeriodOfDay, Scenario
-from sim.dataset import CTE_THRESHOLD_M, HE_THRESHOLD_DEG
+from models.dataset import CTE_THRESHOLD_M, HE_THRESHOLD_DEG
 from sim.errors import SimError
 from sim.generate import simulate_chunk
 from sim.scenarios import sample_scenarios

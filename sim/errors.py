@@ -3,7 +3,3 @@
 
 class SimError(Exception):
     """Base of every error raised by sim/."""
-
-
-class DatasetError(SimError):
-    """A dataset file is missing, truncated, foreign or does not match the schema."""

@@ -16,9 +16,9 @@ from concurrent.futures import ProcessPoolExecutor
 
 import numpy as np
 
-from companion.geometry import KMWH_04, Runway
 from companion.scenario import Scenario
-from sim.dataset import CTE_THRESHOLD_M, HE_THRESHOLD_DEG, Dataset
+from geometry import KMWH_04, Runway
+from models.dataset import CTE_THRESHOLD_M, HE_THRESHOLD_DEG, Dataset
 from sim.errors import SimError
 from sim.scenarios import DEFAULT_SCENARIOS, sample_scenarios
 from sim.world import TaxiWorld, WorldConfig

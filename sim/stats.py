@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 
 from companion.scenario import PeriodOfDay
-from sim.dataset import Dataset
+from models.dataset import Dataset
 
 TEST_START_FRACTION = 0.8  # as models/windowing.py: train 70%, validation 10%, test 20%
 

@@ -16,7 +16,7 @@ API
     ``config.control_period_s``, 1 s default) the estimator produces a new output and the
     controller a new steering/throttle command.
 
-State after any ``step()`` (all arrays shape (N,), SI units, signs of companion/geometry.py):
+State after any ``step()`` (all arrays shape (N,), SI units, signs of geometry/runway.py):
     ``t_s`` (float, shared clock), ``step_count`` (int),
     ``along_m``, ``cte_m``, ``he_rad``, ``speed_mps``, ``steer_rad`` (> 0 left),
     ``distance_m`` (covered since start), ``taxi_distance_m`` (this episode's goal, along the
@@ -47,8 +47,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from companion.geometry import KMWH_04, Runway, wrap_angle
 from companion.scenario import Scenario
+from geometry import KMWH_04, Runway, wrap_angle
 from sim.controller import ControllerParams, rate_limited, steering_command_rad, throttle_accel_mps2
 from sim.errors import SimError
 from sim.perception import NoiseSource, PerceptionModel, PerceptionParams

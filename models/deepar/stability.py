@@ -51,8 +51,8 @@ def main(argv: list[str] | None = None) -> int:
     import torch
 
     from models.artifact import load
+    from models.dataset import load_dataset
     from models.windowing import Part, make_windows
-    from sim.dataset import load_dataset
 
     torch.set_num_threads(1)
     ds = load_dataset(args.data)

@@ -73,11 +73,11 @@ def run_live(
     ``wait_for(text)`` blocks until the monitor printed a line containing ``text``)."""
     port = free_port()
     summary, log = tmp / "summary.json", tmp / "cycles.jsonl"
-    mon_cmd = [sys.executable, "-m", "companion.cli", "--conn", f"udpin:127.0.0.1:{port}"]
+    mon_cmd = [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}"]
     mon_cmd += ["--config", str(config), "--test-forecaster", "--time-scale", str(speedup)]
     mon_cmd += ["--idle-exit", "1.5", "--max-seconds", str(duration_s / speedup + 40)]
     mon_cmd += ["--summary-json", str(summary), "--log", str(log), "--quiet", *monitor_args]
-    emu_cmd = [sys.executable, "-m", "companion.cli", "sim", "--conn", f"udpout:127.0.0.1:{port}"]
+    emu_cmd = [sys.executable, "-m", "cli", "sim", "--conn", f"udpout:127.0.0.1:{port}"]
     emu_cmd += ["--seed", str(seed), "--speedup", str(speedup), "--profile", profile]
     emu_cmd += ["--duration", str(duration_s), *emulator_args]
     mon = subprocess.Popen(

@@ -35,7 +35,7 @@ def _demo(tmp_path, *extra: str, shipped: bool = False) -> dict:
         args = ["--test-forecaster", "--config", str(cfg), "--speedup", "8"]
         args += ["--profile", "ardupilot-rover", "--plot", str(plot)]
     r = subprocess.run(
-        [sys.executable, "-m", "companion.cli", "demo", "--json", *args, *extra],
+        [sys.executable, "-m", "cli", "demo", "--json", *args, *extra],
         capture_output=True,
         text=True,
         timeout=140,

@@ -6,7 +6,7 @@ import sys
 import pytest
 from emulator_harness import ROOT, Companion, emulator_process, finish, free_udp_port
 
-from companion.geometry import KMWH_04
+from geometry import KMWH_04
 from mavlink_io.commands import CommandTransaction, MavResult, set_mode_command
 from mavlink_io.messages import CommandAck, CommandLong, Heartbeat, NamedValueFloat
 from mavlink_io.samples import EstimatorOutput, GpsStatus, PositionFix, VehicleState
@@ -238,7 +238,7 @@ def test_companion_sim_cli_runs_the_emulator_and_rejects_bad_connection_strings(
         [
             sys.executable,
             "-m",
-            "companion.cli",
+            "cli",
             "sim",
             "--conn",
             f"udpout:127.0.0.1:{port}",
@@ -257,7 +257,7 @@ def test_companion_sim_cli_runs_the_emulator_and_rejects_bad_connection_strings(
     assert ok.returncode == 0, ok.stderr[-2000:]
     assert '"sim_time_s": 3.0' in ok.stdout.splitlines()[-1]
     bad = subprocess.run(
-        [sys.executable, "-m", "companion.cli", "sim", "--conn", "udp:notaport"],
+        [sys.executable, "-m", "cli", "sim", "--conn", "udp:notaport"],
         cwd=ROOT,
         capture_output=True,
         text=True,

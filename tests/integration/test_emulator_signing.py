@@ -210,7 +210,7 @@ def test_bad_signing_key_file_exits_2_with_one_stderr_line(tmp_path, content, ex
     path = tmp_path / "key.bin"
     if content is not None:
         path.write_bytes(content)
-    cmd = [sys.executable, "-m", "companion.cli", "sim", "--conn"]
+    cmd = [sys.executable, "-m", "cli", "sim", "--conn"]
     cmd += [f"udpout:127.0.0.1:{free_udp_port()}", "--signing-key", str(path)]
     p = subprocess.run(cmd, cwd=ROOT, env=ENV, capture_output=True, text=True, timeout=60)
     assert p.returncode == 2

@@ -15,7 +15,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
 def _companion(*args: str, timeout: float = 30) -> subprocess.CompletedProcess:
     return subprocess.run(
-        [sys.executable, "-m", "companion.cli", *args],
+        [sys.executable, "-m", "cli", *args],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -46,7 +46,7 @@ def test_signal_ends_the_monitor_cleanly_with_a_summary_line(tmp_path, sig):
     port = free_port()
     log = tmp_path / "c.jsonl"
     p = subprocess.Popen(
-        [sys.executable, "-m", "companion.cli", "--conn", f"udpin:127.0.0.1:{port}"]
+        [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}"]
         + ["--test-forecaster", "--log", str(log), "--max-seconds", "30"],
         stdout=subprocess.PIPE,
         stderr=subprocess.PIPE,

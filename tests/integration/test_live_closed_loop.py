@@ -1,4 +1,4 @@
-"""The in-process closed loop (companion/sim_driver.py, used by bench/closed_loop.py) behaves
+"""The in-process closed loop (harness/sim_driver.py, used by bench/closed_loop.py) behaves
 like the two-process UDP loop, and its world-only replay of an action reproduces it."""
 
 from __future__ import annotations
@@ -8,7 +8,7 @@ from _live_util import breach_texts, run_live, write_config
 
 from companion.app import load_forecasters
 from companion.config import load_config
-from companion.sim_driver import run_closed_loop, world_outcome
+from harness.sim_driver import run_closed_loop, world_outcome
 from sim.scenarios import sample_scenarios
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(150)]

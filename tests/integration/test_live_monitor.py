@@ -11,7 +11,7 @@ from __future__ import annotations
 import pytest
 from _live_util import breach_texts, run_live, write_config
 
-from companion.demo import counterfactual
+from harness.demo import counterfactual
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 

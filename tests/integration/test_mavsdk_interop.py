@@ -13,7 +13,7 @@ import time
 import pytest
 from emulator_harness import Companion, emulator_process, finish, free_udp_port
 
-from companion.geometry import KMWH_04
+from geometry import KMWH_04
 from mavlink_io.identity import companion_heartbeat
 from mavlink_io.samples import PositionFix
 from mavlink_io.statustext import Severity, StatusTextSender

@@ -21,7 +21,7 @@ SUMMARY_KEYS = {
 
 def _companion(*args, timeout=300):
     return subprocess.run(
-        [sys.executable, "-m", "companion.cli", *map(str, args)],
+        [sys.executable, "-m", "cli", *map(str, args)],
         capture_output=True,
         text=True,
         timeout=timeout,
@@ -94,7 +94,7 @@ def test_dataset_from_logs_cli_writes_a_loadable_dataset(tmp_path, logs):
     r = _companion("dataset", "from-logs", *logs, "--out", out)
     assert r.returncode == 0, r.stderr
     info = json.loads(r.stdout)
-    from sim.dataset import load_dataset
+    from models.dataset import load_dataset
 
     ds = load_dataset(out)
     assert ds.n_episodes == info["episodes"] == 2

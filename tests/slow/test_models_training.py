@@ -87,8 +87,8 @@ def test_early_stopping_keeps_the_best_epoch():
 
 
 def test_cli_train_then_evaluate_prints_the_specified_json(tmp_path, capsys):
-    from companion.cli import main
-    from sim.dataset import save_dataset
+    from cli.main import main
+    from models.dataset import save_dataset
 
     data = tmp_path / "d.parquet"
     save_dataset(make_dataset(10, 60, seed=2), data)

@@ -5,9 +5,9 @@ from pathlib import Path
 
 import pytest
 
-from models.study.grid import parse_config
-from models.study.runner import run_study
-from models.study.schema import MEASURED_COLUMNS
+from study.grid import parse_config
+from study.runner import run_study
+from study.schema import MEASURED_COLUMNS
 
 pytestmark = pytest.mark.slow
 
@@ -56,7 +56,7 @@ def ray_module():
 
 @pytest.fixture(scope="module")
 def dataset(tmp_path_factory):
-    from sim.dataset import save_dataset
+    from models.dataset import save_dataset
     from sim.generate import generate_dataset
 
     path = tmp_path_factory.mktemp("ray") / "ds.parquet"
@@ -65,7 +65,7 @@ def dataset(tmp_path_factory):
 
 
 def test_ray_backend_rows_equal_local_rows_with_the_stand_in_trial(ray_module, dataset, tmp_path):
-    from models.study.testing import synthetic_trial
+    from study.testing import synthetic_trial
 
     cfg = _config(dataset)
     run_study(

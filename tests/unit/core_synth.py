@@ -11,7 +11,7 @@ import math
 
 import numpy as np
 
-from companion.geometry import KMWH_04
+from geometry import KMWH_04
 from mavlink_io.samples import Attitude, EstimatorOutput, PositionFix, SystemTime
 from models.api import QUANTILES, FeatureSchema, ForecastSpec, Window, WindowBatch
 

@@ -4,7 +4,7 @@ import json
 
 import pytest
 
-from companion.cli import main
+from cli.main import main
 
 
 def _run(argv, capsys):
@@ -98,7 +98,7 @@ def test_bad_arguments_exit_2(argv, capsys):
 
 
 def test_sim_episode_reproduces_the_dataset_episode(tmp_path, capsys):
-    from sim.dataset import load_dataset
+    from models.dataset import load_dataset
 
     p = tmp_path / "d.parquet"
     main(

@@ -21,8 +21,8 @@ from companion.config import (
 )
 from companion.decisions import Requirement
 from companion.errors import ConfigError
-from companion.geometry import KMWH_04
 from companion.scenario import CloudCover, PeriodOfDay
+from geometry import KMWH_04
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 

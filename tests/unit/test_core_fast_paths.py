@@ -15,7 +15,7 @@ import pytest
 from filterpy.kalman import KalmanFilter
 
 from companion.fusion import _Channel
-from companion.geometry import KMWH_04, Runway
+from geometry import KMWH_04, Runway
 from mavlink_io.decode import Decoder
 from replay.errors import LogFormatError
 from replay.synth import VIOLATING, synth_packets, write_tlog

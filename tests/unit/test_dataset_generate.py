@@ -5,7 +5,7 @@ import hashlib
 import numpy as np
 import pytest
 
-from sim.dataset import COLUMN_NAMES, load_dataset, save_dataset
+from models.dataset import COLUMN_NAMES, load_dataset, save_dataset
 from sim.errors import SimError
 from sim.generate import generate_dataset
 from sim.world import WorldConfig

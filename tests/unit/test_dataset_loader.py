@@ -5,8 +5,8 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from sim.dataset import load_dataset, save_dataset
-from sim.errors import DatasetError
+from models.dataset import load_dataset, save_dataset
+from models.errors import DatasetError
 from sim.generate import generate_dataset
 from sim.world import WorldConfig
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from sim.dataset import COLUMNS, Dataset
+from models.dataset import COLUMNS, Dataset
 from sim.stats import dataset_stats, violation_flags
 
 

@@ -9,7 +9,7 @@ import pytest
 
 from companion.config import FusionConfig
 from companion.fusion import FixOutcome, Fusion, HeadingSource
-from companion.geometry import KMWH_04
+from geometry import KMWH_04
 
 RW = KMWH_04
 S, C = math.sin(RW.heading_rad), math.cos(RW.heading_rad)

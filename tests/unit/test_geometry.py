@@ -5,7 +5,7 @@ import math
 import numpy as np
 import pytest
 
-from companion.geometry import KMWH_04, Runway, wrap_angle
+from geometry import KMWH_04, Runway, wrap_angle
 
 A = 6378137.0
 E2 = (1 / 298.257223563) * (2 - 1 / 298.257223563)

@@ -10,10 +10,10 @@ import numpy as np
 import pytest
 
 from companion.config import default_config
+from models.dataset import COLUMNS, load_dataset, save_dataset
 from replay.errors import ReplayError
 from replay.from_logs import dataset_from_logs
 from replay.synth import NOMINAL, VIOLATING, synth_packets, write_tlog
-from sim.dataset import COLUMNS, load_dataset, save_dataset
 
 
 @pytest.fixture(scope="module")
@@ -84,7 +84,7 @@ def test_from_logs_dataset_trains(tmp_path, logs):
     data = tmp_path / "ds.parquet"
     save_dataset(ds, data)
     out = tmp_path / "m.pt"
-    cmd = [sys.executable, "-m", "companion.cli", "train", "--model", "seq2seq", "--target",
+    cmd = [sys.executable, "-m", "cli", "train", "--model", "seq2seq", "--target",
            "cte", "--data", str(data), "--out", str(out), "--epochs", "1", "--preset", "tiny",
            "--threads", "1", "--quiet"]  # fmt: skip
     r = subprocess.run(cmd, capture_output=True, text=True, timeout=300)

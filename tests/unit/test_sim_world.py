@@ -5,8 +5,8 @@ import math
 import numpy as np
 import pytest
 
-from companion.geometry import KMWH_04
 from companion.scenario import CloudCover, PeriodOfDay, Scenario
+from geometry import KMWH_04
 from sim.controller import ControllerParams, steering_command_rad
 from sim.errors import SimError
 from sim.perception import PerceptionParams

@@ -3,9 +3,9 @@
 import numpy as np
 import pytest
 
-from models.study.errors import StudyError
-from models.study.explain import ScenarioTable, fit_tree, scenario_table
-from models.study.schema import SCENARIO_FEATURES
+from study.errors import StudyError
+from study.explain import ScenarioTable, fit_tree, scenario_table
+from study.schema import SCENARIO_FEATURES
 
 
 def _table(f3_of, n=200, seed=0):

@@ -4,10 +4,10 @@ from pathlib import Path
 
 import pytest
 
-from models.study.errors import StudyConfigError
-from models.study.grid import derive_seed, final_trials, hp_trials, load_config, parse_config
-from models.study.hpsearch import candidates_for, grid_candidates, random_candidates, select_best
-from models.study.trial import build_train_config
+from study.errors import StudyConfigError
+from study.grid import derive_seed, final_trials, hp_trials, load_config, parse_config
+from study.hpsearch import candidates_for, grid_candidates, random_candidates, select_best
+from study.trial import build_train_config
 
 CONFIGS = Path(__file__).resolve().parents[2] / "configs"
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import torch
 
-from models.study.measure import PeakRSS, latency_ms, measured, model_memory_mb
+from study.measure import PeakRSS, latency_ms, measured, model_memory_mb
 
 
 def test_peak_rss_sees_an_allocation_made_and_freed_inside():

@@ -9,13 +9,13 @@ from test_study_runner import _config, _dataset
 
 from models.api import FeatureSchema
 from models.config import TrainConfig
-from models.study.errors import StudyConfigError
-from models.study.grid import final_trials, hp_trials, parse_config
-from models.study.hpsearch import candidates_for, refit_epochs, select_best
-from models.study.trial import build_train_config
+from models.dataset import load_dataset
 from models.train import train
 from models.windowing import Part, make_windows
-from sim.dataset import load_dataset
+from study.errors import StudyConfigError
+from study.grid import final_trials, hp_trials, parse_config
+from study.hpsearch import candidates_for, refit_epochs, select_best
+from study.trial import build_train_config
 
 torch.set_num_threads(1)
 

@@ -10,12 +10,12 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from companion.cli import main
-from models.study.grid import parse_config
-from models.study.runner import run_study
-from models.study.tables import read_rows
-from models.study.testing import synthetic_trial
-from sim.dataset import COLUMNS, Dataset, save_dataset
+from cli.main import main
+from models.dataset import COLUMNS, Dataset, save_dataset
+from study.grid import parse_config
+from study.runner import run_study
+from study.tables import read_rows
+from study.testing import synthetic_trial
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -111,9 +111,9 @@ def test_resume_runs_only_missing_stale_or_corrupt_trials(tmp_path, ds):
 
 _KILLABLE = """
 import sys
-from models.study.grid import load_config
-from models.study.runner import run_study
-from models.study.testing import slow_synthetic_trial
+from study.grid import load_config
+from study.runner import run_study
+from study.testing import slow_synthetic_trial
 run_study(load_config(sys.argv[1]), sys.argv[2], trial_fn=slow_synthetic_trial, progress=False)
 """
 
@@ -164,7 +164,7 @@ def test_tables_have_the_studys_sections_and_bold_the_best(tmp_path, ds):
 def test_cli_study_and_explain(tmp_path, ds, capsys, monkeypatch):
     import yaml
 
-    import models.study.runner as runner
+    import study.runner as runner
 
     cfg_path = tmp_path / "study.yaml"
     cfg_path.write_text(yaml.safe_dump(_config(ds).source))
@@ -199,7 +199,7 @@ def test_a_trial_that_cannot_train_is_an_error_naming_the_trial(tmp_path, ds, ca
 
 
 def test_published_tables_match_the_papers_headline_numbers():
-    from models.study.published import PUBLISHED
+    from study.published import PUBLISHED
 
     # DESIGN.md: TFT, h=3, cm=3: F3 0.994 (cte, q=0.975) and 0.785 (he, q=0.975)
     assert PUBLISHED[("f3", "cte", "tft")]["0.975"] == (0.994, 0.0001)

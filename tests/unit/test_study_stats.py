@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from models.study.stats import (
+from study.stats import (
     compare,
     effect_size_label,
     f_beta,

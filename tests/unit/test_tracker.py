@@ -9,9 +9,9 @@ import pytest
 
 from companion.config import ScenarioConfig, TrackerConfig
 from companion.decisions import FusedState
-from companion.geometry import KMWH_04
 from companion.scenario import CloudCover, PeriodOfDay
 from companion.tracker import EpisodeTracker, TrackerEvent, period_of_day, solar_position
+from geometry import KMWH_04
 
 
 def _utc_ns(y, mo, d, h, mi=0):

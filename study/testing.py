@@ -14,9 +14,9 @@ from typing import Any
 
 import numpy as np
 
-from models.study.grid import Trial
-from models.study.schema import IDENTITY_COLUMNS, qkey, violation_quantiles
-from models.study.trial import TrialOptions, TrialResult, load_shared_dataset
+from study.grid import Trial
+from study.schema import IDENTITY_COLUMNS, qkey, violation_quantiles
+from study.trial import TrialOptions, TrialResult, load_shared_dataset
 
 # Smaller is better: the stand-in ranks the models like the paper's ACT results.
 _QUALITY = {"tft": 0.2, "deepar": 0.5, "mqcnn": 0.7, "seq2seq": 1.0}

@@ -368,7 +368,7 @@ def run_demo(cfg: MonitorConfig, opts: DemoOptions) -> DemoResult:
         truth,
     )
     if opts.plot:
-        from companion.demo_plot import plot_demo
+        from harness.demo_plot import plot_demo
 
         result.plot = plot_demo(result, opts.plot)
     return result

@@ -28,9 +28,9 @@ from typing import Any
 import numpy as np
 
 from models.api import QUANTILES
-from models.study.grid import Trial
-from models.study.measure import device_of, latency_ms, measured, model_memory_mb
-from models.study.schema import (
+from study.grid import Trial
+from study.measure import device_of, latency_ms, measured, model_memory_mb
+from study.schema import (
     IDENTITY_COLUMNS,
     MEASURED_COLUMNS,
     qkey,
@@ -103,8 +103,8 @@ _DATASET_CACHE: dict[str, Any] = {}
 def load_shared_dataset(arg: Any, fingerprint: str):
     """The dataset behind a backend's ``share_file`` argument (a path or the file's bytes),
     loaded once per worker process and checked against the study's fingerprint."""
+    from models.dataset import load_dataset
     from models.windowing import fingerprint as fp_of
-    from sim.dataset import load_dataset
 
     if fingerprint in _DATASET_CACHE:
         return _DATASET_CACHE[fingerprint]
@@ -120,7 +120,7 @@ def load_shared_dataset(arg: Any, fingerprint: str):
         ds = load_dataset(arg)
     found = fp_of(ds)
     if found != fingerprint:
-        from models.study.errors import StudyError
+        from study.errors import StudyError
 
         raise StudyError(f"dataset fingerprint: expected {fingerprint}, found {found}")
     _DATASET_CACHE.clear()  # one study, one dataset: do not let a worker hoard old ones
@@ -142,7 +142,7 @@ def build_train_config(trial: Trial, device: str):
     cfg_over.update({k: v for k, v in hp.items() if k in TRAIN_FIELDS})
     unknown = set(hp) - set(TRAIN_FIELDS) - param_names
     if unknown:
-        from models.study.errors import StudyConfigError
+        from study.errors import StudyConfigError
 
         raise StudyConfigError(
             f"hpsearch.space.{trial.model}: unknown hyper-parameter(s) {sorted(unknown)}; expected "
@@ -151,7 +151,7 @@ def build_train_config(trial: Trial, device: str):
     settable = {f.name for f in fields(TrainConfig)} - RESERVED_FIELDS
     bad = set(cfg_over) - settable
     if bad:
-        from models.study.errors import StudyConfigError
+        from study.errors import StudyConfigError
 
         raise StudyConfigError(
             f"training: unknown or reserved key(s) {sorted(bad)}; expected some of "
@@ -224,7 +224,7 @@ def execute_trial(trial: Trial, dataset_arg: Any, options: TrialOptions) -> Tria
     names the trial; finished trials stay on disk, so fixing the config and rerunning resumes.
     """
     from models.errors import ModelError
-    from models.study.errors import StudyError, TrialError
+    from study.errors import StudyError, TrialError
 
     try:
         return _execute(trial, dataset_arg, options)
@@ -321,7 +321,7 @@ class _Recording:
     def predictions_for(self, windows) -> np.ndarray:
         """The recorded (N, h, Q) forecast of ``windows``; StudyError if evaluate forecast
         something else (the contract this relies on changed)."""
-        from models.study.errors import StudyError
+        from study.errors import StudyError
 
         if self._last is None or not np.array_equal(self._last[0], windows.y_past):
             raise StudyError("evaluate did not forecast the test windows in windowing order")

@@ -1,10 +1,8 @@
-"""Exceptions of the study runner (a part of the models room, so the CLI reports them)."""
-
-from models.errors import ModelError
+"""Exceptions of the study room (cli/main.py reports them as one line, status 2)."""
 
 
-class StudyError(ModelError):
-    """Base of every error raised by models/study/."""
+class StudyError(Exception):
+    """Base of every error raised by study/."""
 
 
 class StudyConfigError(StudyError):

@@ -18,9 +18,9 @@ import math
 from collections.abc import Callable, Sequence
 from pathlib import Path
 
-from models.study.grid import StudyConfig
-from models.study.schema import qkey, violation_quantiles
-from models.study.stats import compare, mean_ci
+from study.grid import StudyConfig
+from study.schema import qkey, violation_quantiles
+from study.stats import compare, mean_ci
 
 NAMES = {"tft": "TFT", "mqcnn": "MQCNN", "seq2seq": "Seq2Seq", "deepar": "DeepAR"}
 PAPER_ORDER = ("seq2seq", "deepar", "mqcnn", "tft")
@@ -119,7 +119,7 @@ def _pairs_block(rows, models, target, h, cm, cols: Sequence[tuple[str, str]]) -
 
 def _published(metric: str, target: str, models, cols, digits: int, half_digits: int) -> list[str]:
     """The paper's table for ``metric`` beside ours (its window and 30 runs), if it has one."""
-    from models.study import published
+    from study import published
 
     body = []
     for m in models:

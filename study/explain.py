@@ -19,9 +19,9 @@ from pathlib import Path
 import numpy as np
 
 from companion.scenario import CloudCover, PeriodOfDay
-from models.study.errors import StudyError
-from models.study.schema import SCENARIO_FEATURES, qkey
-from models.study.stats import f_beta_counts
+from study.errors import StudyError
+from study.schema import SCENARIO_FEATURES, qkey
+from study.stats import f_beta_counts
 
 CATEGORIES = {
     "period": {int(p): p.name.lower() for p in PeriodOfDay},

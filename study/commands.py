@@ -1,4 +1,4 @@
-"""`companion study` and `companion explain` (registered by companion/cli.py's COMMAND_MODULES).
+"""`companion study` and `companion explain` (registered by cli/main.py's COMMAND_MODULES).
 
 Heavy imports (torch, ray, scikit-learn) happen inside the handlers.
 """
@@ -74,8 +74,8 @@ add_commands = add_study_commands
 
 
 def _study(args: argparse.Namespace) -> int:
-    from models.study.grid import load_config
-    from models.study.runner import run_study
+    from study.grid import load_config
+    from study.runner import run_study
 
     config = load_config(args.config)
     if args.dry_run:
@@ -102,8 +102,8 @@ def plan(config) -> dict:
     """Trial counts of a study (the final stage's count does not depend on the hp results)."""
     from collections import Counter
 
-    from models.study.grid import final_trials, hp_trials
-    from models.study.hpsearch import candidates_for, select_best
+    from study.grid import final_trials, hp_trials
+    from study.hpsearch import candidates_for, select_best
 
     cands = candidates_for(config)
     hp = hp_trials(config, cands)
@@ -119,7 +119,7 @@ def plan(config) -> dict:
 
 
 def _explain(args: argparse.Namespace) -> int:
-    from models.study.explain import explain_results
+    from study.explain import explain_results
 
     exp = explain_results(
         args.results,

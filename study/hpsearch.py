@@ -12,7 +12,7 @@ import math
 import random
 from collections.abc import Iterable, Mapping
 
-from models.study.grid import HParams, StudyConfig, tuning_windows
+from study.grid import HParams, StudyConfig, tuning_windows
 
 
 def grid_candidates(space: tuple[tuple[str, tuple], ...]) -> list[HParams]:

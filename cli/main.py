@@ -14,11 +14,13 @@ import sys
 from collections.abc import Sequence
 
 # Explicit registry (no discovery): the rooms that contribute subcommands.
+# sim.commands before replay.commands: replay adds `from-logs` to sim's `dataset` group.
 COMMAND_MODULES = (
     "sim.commands",
     "models.commands",
-    "models.study.commands",
+    "study.commands",
     "companion.commands",
+    "harness.commands",
     "replay.commands",
 )
 
@@ -48,8 +50,9 @@ def _user_errors() -> tuple[type[BaseException], ...]:
     from models.errors import ModelError
     from replay.errors import ReplayError
     from sim.errors import SimError
+    from study.errors import StudyError
 
-    return (CompanionError, MavlinkIOError, ModelError, ReplayError, SimError)
+    return (CompanionError, MavlinkIOError, ModelError, ReplayError, SimError, StudyError)
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -15,7 +15,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
-from models.study.errors import StudyConfigError
+from study.errors import StudyConfigError
 
 MODELS = ("tft", "mqcnn", "seq2seq", "deepar")
 TARGETS = ("cte", "he")

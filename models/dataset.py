@@ -36,7 +36,7 @@ from pathlib import Path
 
 import numpy as np
 
-from sim.errors import DatasetError
+from models.errors import DatasetError
 
 SCHEMA_VERSION = 1
 METADATA_KEY = b"companion.dataset"

@@ -23,47 +23,13 @@ from dataclasses import dataclass
 
 import numpy as np
 
-_A = 6378137.0  # WGS84 semi-major axis, m
-_F = 1.0 / 298.257223563
-_E2 = _F * (2.0 - _F)
-
-
-def wrap_angle(a_rad: np.ndarray | float) -> np.ndarray | float:
-    """Wrap an angle to [-pi, pi)."""
-    return (np.asarray(a_rad) + math.pi) % (2.0 * math.pi) - math.pi
-
-
-def _geodetic_to_ecef(lat_deg, lon_deg, alt_m):
-    lat = np.radians(lat_deg)
-    lon = np.radians(lon_deg)
-    s, c = np.sin(lat), np.cos(lat)
-    n = _A / np.sqrt(1.0 - _E2 * s * s)
-    x = (n + alt_m) * c * np.cos(lon)
-    y = (n + alt_m) * c * np.sin(lon)
-    z = (n * (1.0 - _E2) + alt_m) * s
-    return x, y, z
-
-
-def _ecef_to_geodetic(x, y, z):
-    # Bowring's method with two refinements: sub-millimetre near the surface.
-    lon = np.arctan2(y, x)
-    p = np.hypot(x, y)
-    lat = np.arctan2(z, p * (1.0 - _E2))
-    for _ in range(3):
-        s = np.sin(lat)
-        n = _A / np.sqrt(1.0 - _E2 * s * s)
-        alt = p / np.cos(lat) - n
-        lat = np.arctan2(z, p * (1.0 - _E2 * n / (n + alt)))
-    s = np.sin(lat)
-    n = _A / np.sqrt(1.0 - _E2 * s * s)
-    alt = p / np.cos(lat) - n
-    return np.degrees(lat), np.degrees(lon), alt
+from geometry.wgs84 import A_M, E2, ecef_to_geodetic, geodetic_to_ecef, wrap_angle
 
 
 @functools.lru_cache(maxsize=64)
 def _frame(rw: Runway) -> tuple[float, ...]:
     """Per-runway constants of the scalar paths: threshold ECEF, ENU rotation, heading."""
-    x0, y0, z0 = _geodetic_to_ecef(rw.threshold_lat_deg, rw.threshold_lon_deg, rw.elevation_m)
+    x0, y0, z0 = geodetic_to_ecef(rw.threshold_lat_deg, rw.threshold_lon_deg, rw.elevation_m)
     lat0 = math.radians(rw.threshold_lat_deg)
     lon0 = math.radians(rw.threshold_lon_deg)
     return (
@@ -119,8 +85,8 @@ class Runway:
 
     # -- ENU plane at the threshold ---------------------------------------------------------
     def _enu(self, lat_deg, lon_deg):
-        x, y, z = _geodetic_to_ecef(lat_deg, lon_deg, self.elevation_m)
-        x0, y0, z0 = _geodetic_to_ecef(
+        x, y, z = geodetic_to_ecef(lat_deg, lon_deg, self.elevation_m)
+        x0, y0, z0 = geodetic_to_ecef(
             self.threshold_lat_deg, self.threshold_lon_deg, self.elevation_m
         )
         dx, dy, dz = x - x0, y - y0, z - z0
@@ -137,14 +103,14 @@ class Runway:
         lon0 = math.radians(self.threshold_lon_deg)
         sl, cl = math.sin(lat0), math.cos(lat0)
         so, co = math.sin(lon0), math.cos(lon0)
-        x0, y0, z0 = _geodetic_to_ecef(
+        x0, y0, z0 = geodetic_to_ecef(
             self.threshold_lat_deg, self.threshold_lon_deg, self.elevation_m
         )
         # Points on the tangent plane (u = 0) are lifted to the runway elevation afterwards.
         dx = -so * e - sl * co * n
         dy = co * e - sl * so * n
         dz = cl * n
-        lat, lon, _ = _ecef_to_geodetic(x0 + dx, y0 + dy, z0 + dz)
+        lat, lon, _ = ecef_to_geodetic(x0 + dx, y0 + dy, z0 + dz)
         return lat, lon
 
     # -- runway frame ------------------------------------------------------------------------
@@ -169,11 +135,11 @@ class Runway:
         lat = math.radians(lat_deg)
         lon = math.radians(lon_deg)
         s, c = math.sin(lat), math.cos(lat)
-        n = _A / math.sqrt(1.0 - _E2 * s * s)
+        n = A_M / math.sqrt(1.0 - E2 * s * s)
         alt = self.elevation_m
         dx = (n + alt) * c * math.cos(lon) - x0
         dy = (n + alt) * c * math.sin(lon) - y0
-        dz = (n * (1.0 - _E2) + alt) * s - z0
+        dz = (n * (1.0 - E2) + alt) * s - z0
         e = -so * dx + co * dy
         nn = -sl * co * dx - sl * so * dy + cl * dz
         return sh * e + ch * nn, -ch * e + sh * nn

@@ -7,7 +7,7 @@ from pathlib import Path
 
 
 def plot_demo(result, path: str | Path) -> str:
-    """Write the figure of a ``companion.demo.DemoResult`` to ``path`` (PNG); returns the path."""
+    """Write the figure of a ``harness.demo.DemoResult`` to ``path`` (PNG); returns the path."""
     import matplotlib
 
     matplotlib.use("Agg")

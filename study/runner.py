@@ -28,11 +28,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-from models.study.backends import make_backend
-from models.study.errors import StudyError
-from models.study.grid import StudyConfig, Trial, final_trials, hp_trials
-from models.study.hpsearch import candidates_for, refit_epochs, select_best
-from models.study.trial import (
+from study.backends import make_backend
+from study.errors import StudyError
+from study.grid import StudyConfig, Trial, final_trials, hp_trials
+from study.hpsearch import candidates_for, refit_epochs, select_best
+from study.trial import (
     MEASURED_COLUMNS,
     TrialOptions,
     TrialResult,
@@ -156,7 +156,7 @@ def resolve_dataset(config: StudyConfig, out_dir: Path, config_dir: Path | None 
         return p
     target = out_dir / "dataset.parquet"
     if not target.is_file():
-        from sim.dataset import save_dataset
+        from models.dataset import save_dataset
         from sim.generate import generate_dataset
 
         # One process: the study's own workers are the parallelism; deterministic for the seed.
@@ -198,8 +198,8 @@ def run_study(
     """
     import yaml
 
+    from models.dataset import load_dataset
     from models.windowing import fingerprint
-    from sim.dataset import load_dataset
 
     trial_fn = trial_fn or execute_trial  # looked up per call: tests substitute a stand-in
     t0 = time.perf_counter()
@@ -253,7 +253,7 @@ def run_study(
     write_scenarios_csv(out / "per_scenario.csv", fin_res)
     tables_path = None
     if write_tables:
-        from models.study.tables import write_tables
+        from study.tables import write_tables
 
         tables_path = write_tables(out, config)
     return StudyOutcome(

@@ -12,7 +12,7 @@ from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
-from models.study.errors import StudyError
+from study.errors import StudyError
 
 
 class Backend(Protocol):
