@@ -31,6 +31,11 @@ Definitions (per requirement r, thresholds 5 m / 5 deg):
   earlier excursion that recovered and prevented this violation only by having stopped the
   vehicle. Counted as prevented all the same; ``share_prevented_within_10s`` leaves them out.
 
+Event-level alarm metrics (``events``, per requirement; models/alarm_events.py): warnings as the
+operator saw them in the warnings-only arm (a WARNING or CRITICAL of a requirement not already
+warned, until its INFO clear or the run's end), per nominal taxi hour, the share followed by a
+violation within the forecast horizon, the median warning duration.
+
 Uncertainty (additive ``*_ci95`` keys): Wilson score intervals for the prevented shares, exact
 (Garwood) Poisson intervals for the per-hour rates. The Poisson interval assumes independent
 events; ``scenarios_with_false_intervention`` shows whether they cluster in a few runs.
@@ -46,6 +51,8 @@ import statistics
 import sys
 import time
 
+from models.alarm_events import poisson_rate_ci95
+
 
 def _onset(run, req, t_v: float) -> float | None:
     onset = None
@@ -60,6 +67,26 @@ def _onset(run, req, t_v: float) -> float | None:
     return onset
 
 
+def timeline(run):
+    """A ClosedLoopRun as models.alarm_events sees it (run time in s)."""
+    from models.alarm_events import Timeline
+
+    warns: dict[str, list[tuple[float, float]]] = {}
+    since: dict[str, float] = {}
+    for a in run.alerts:
+        r = a.requirement
+        if r is None:
+            continue
+        if a.kind in ("predicted_violation", "escalation") and r not in since:
+            since[r] = a.t_s
+        elif a.kind == "clear" and r in since:
+            warns.setdefault(r, []).append((since.pop(r), a.t_s))
+    for r, t0 in since.items():
+        warns.setdefault(r, []).append((t0, run.duration_s))
+    viol = {"cte": list(run.cte_violations), "he": list(run.he_violations)}
+    return Timeline(run.duration_s, warns, viol)
+
+
 def wilson_ci95(k: int, n: int) -> list[float] | None:
     """95 % Wilson score interval [lo, hi] for a share of ``k`` successes in ``n`` trials
     (None when n == 0)."""
@@ -71,19 +98,6 @@ def wilson_ci95(k: int, n: int) -> list[float] | None:
     mid = (p + z * z / (2 * n)) / den
     half = z * math.sqrt(p * (1 - p) / n + z * z / (4 * n * n)) / den
     return [round(max(0.0, mid - half), 3), round(min(1.0, mid + half), 3)]
-
-
-def poisson_rate_ci95(events: int, hours: float) -> list[float] | None:
-    """Exact (Garwood) 95 % interval [lo, hi] for a Poisson rate, events per hour, from
-    ``events`` counted over ``hours`` of exposure (None when hours <= 0). 0 events in 1 h:
-    [0, 3.689]."""
-    if hours <= 0:
-        return None
-    from scipy.stats import chi2
-
-    lo = 0.0 if events == 0 else chi2.ppf(0.025, 2 * events) / 2.0
-    hi = chi2.ppf(0.975, 2 * events + 2) / 2.0
-    return [round(float(lo) / hours, 3), round(float(hi) / hours, 3)]
 
 
 def scenarios_for(n: int, seed0: int, start_limit: float | None):
@@ -221,6 +235,11 @@ def evaluate(
         for o in r.outcomes:
             by_req[o.requirement.value] = by_req.get(o.requirement.value, 0) + 1
     out["nominal"]["false_interventions_by_requirement"] = by_req
+    from models.alarm_events import alarm_event_metrics
+
+    horizons = {r.value: f.spec.horizon * f.spec.dt_s for r, f in forecasters.items()}
+    ev = alarm_event_metrics([timeline(off) for _s, off, _on in rows], horizons)
+    out["events"] = {r: m.to_json() for r, m in ev.items()}
     out["interventions_total"] = all_int
     out["per_scenario"] = [
         {

@@ -169,13 +169,15 @@ def parse_runway(data: Any, key: str, base: Path) -> Runway:
     return rw
 
 
-def _requirement(s: _Section, req: Requirement, base: Path) -> RequirementConfig:
+def _requirement(
+    s: _Section, req: Requirement, base: Path, top_policy: PolicyConfig
+) -> RequirementConfig:
     unit_key = "threshold_m" if req is Requirement.CTE else "threshold_deg"
     enabled = s.boolean("enabled", True)
     thr = s.number(unit_key, 5.0, lo=0.0, lo_open=True)
     model = s.string("model", f"default:{req.value}")
-    intervene = MonitorConfig().requirement(req).intervene  # the built-in per-requirement default
-    act = s.string("action", "intervene" if intervene else "warn")
+    builtin = MonitorConfig().requirement(req)  # the built-in per-requirement defaults
+    act = s.string("action", "intervene" if builtin.intervene else "warn")
     if act not in ("intervene", "warn"):
         raise ConfigError(f"{s._k('action')}: expected 'intervene' or 'warn', found {act!r}")
     if not model.startswith("default:"):
@@ -186,15 +188,31 @@ def _requirement(s: _Section, req: Requirement, base: Path) -> RequirementConfig
                 f"found {model!r} (no file at {p})"
             )
         model = str(p)
+    # Its own policy: the keys given override the top-level policy; with no `policy` key, the
+    # built-in per-requirement overrides (if any) do.
+    if s.has("policy"):
+        policy = _policy(s.section("policy"), top_policy)
+    elif builtin.policy is not None:
+        diff = {
+            f.name: getattr(builtin.policy, f.name)
+            for f in fields(PolicyConfig)
+            if getattr(builtin.policy, f.name) != getattr(PolicyConfig(), f.name)
+        }
+        policy = _policy(_Section(diff, s._k("policy")), top_policy)
+    else:
+        policy = top_policy
     s.finish()
-    return RequirementConfig(req, enabled, thr, model, act == "intervene")
+    return RequirementConfig(
+        req, enabled, thr, model, act == "intervene", None if policy == top_policy else policy
+    )
 
 
-def _dataclass_from(s: _Section, cls: type, bounds: dict[str, tuple]) -> Any:
-    """Fill a dataclass of numbers/ints/bools from a section; bounds: name -> (lo, hi, lo_open)."""
+def _dataclass_from(s: _Section, cls: type, bounds: dict[str, tuple], base: Any = None) -> Any:
+    """Fill a dataclass of numbers/ints/bools from a section; bounds: name -> (lo, hi, lo_open);
+    missing keys from ``base`` (an instance) or the field defaults."""
     kw = {}
     for f in fields(cls):
-        default = f.default
+        default = f.default if base is None else getattr(base, f.name)
         lo, hi, lo_open = bounds.get(f.name, (None, None, False))
         if isinstance(default, bool):
             kw[f.name] = s.boolean(f.name, default)
@@ -234,22 +252,8 @@ def _estimator(s: _Section) -> Any:
         raise ConfigError(f"{s.key}: {exc}") from None
 
 
-def parse_monitor(data: Any, path: Path) -> MonitorConfig:
-    base = path.parent
-    top = _Section(data, "")
-    version = top.raw("version", 1)
-    if version != 1:
-        raise ConfigError(f"version: expected 1, found {version!r}")
-    runway = parse_runway(top.raw("runway"), "runway", base) if top.has("runway") else KMWH_04
-    top.used.add("runway")
-    reqs = top.section("requirements")
-    cte = _requirement(reqs.section("cte"), Requirement.CTE, base)
-    he = _requirement(reqs.section("he"), Requirement.HE, base)
-    reqs.finish()
-    if not (cte.enabled or he.enabled):
-        raise ConfigError("requirements: expected at least one enabled requirement, found none")
-
-    ps = top.section("policy")
+def _policy(ps: _Section, base: PolicyConfig | None) -> PolicyConfig:
+    """A policy section; missing keys from ``base`` (None: the built-in defaults)."""
     policy = _dataclass_from(
         ps,
         PolicyConfig,
@@ -265,16 +269,37 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
             "intervene_within_s": (0.0, None, False),
             "intervene_margin": (0.0, None, False),
         },
+        base,
     )
     if policy.intervene_quantile > 0.0 and not any(
         abs(policy.intervene_quantile - lv) < 1e-9 for lv in QUANTILES
     ):
         raise ConfigError(
-            f"policy.intervene_quantile: expected 0 (off) or one of {list(QUANTILES)}, "
+            f"{ps._k('intervene_quantile')}: expected 0 (off) or one of {list(QUANTILES)}, "
             f"found {policy.intervene_quantile}"
         )
     if policy.quantile >= 1.0:
-        raise ConfigError(f"policy.quantile: expected a level in (0.5, 1), found {policy.quantile}")
+        raise ConfigError(
+            f"{ps._k('quantile')}: expected a level in (0.5, 1), found {policy.quantile}"
+        )
+    return policy
+
+
+def parse_monitor(data: Any, path: Path) -> MonitorConfig:
+    base = path.parent
+    top = _Section(data, "")
+    version = top.raw("version", 1)
+    if version != 1:
+        raise ConfigError(f"version: expected 1, found {version!r}")
+    runway = parse_runway(top.raw("runway"), "runway", base) if top.has("runway") else KMWH_04
+    top.used.add("runway")
+    policy = _policy(top.section("policy"), None)
+    reqs = top.section("requirements")
+    cte = _requirement(reqs.section("cte"), Requirement.CTE, base, policy)
+    he = _requirement(reqs.section("he"), Requirement.HE, base, policy)
+    reqs.finish()
+    if not (cte.enabled or he.enabled):
+        raise ConfigError("requirements: expected at least one enabled requirement, found none")
 
     a = top.section("action")
     profile = a.enum("profile", AutopilotProfile, AutopilotProfile.ARDUPILOT_PLANE.value)

@@ -392,7 +392,7 @@ def load_forecasters(
 
         spec = config.requirement(req).model
         fc = load(spec)
-        why = check_spec(req, fc, config.policy.quantile)
+        why = check_spec(req, fc, config.policy_for(req).quantile)
         if why:
             raise ArtifactError(
                 f"{resolve(spec)}: cannot serve {req.value} with the monitor's live inputs: {why}"

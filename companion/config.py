@@ -52,17 +52,6 @@ class ControlMode(Enum):
 
 
 @dataclass(frozen=True)
-class RequirementConfig:
-    """One requirement: threshold in the requirement's units (m or deg) and its model."""
-
-    requirement: Requirement
-    enabled: bool = True
-    threshold: float = 5.0
-    model: str = ""  # "default:cte" / "default:he" or a path to an artifact
-    intervene: bool = True  # escalation sends the action (False: "action: warn", alerts only)
-
-
-@dataclass(frozen=True)
 class PolicyConfig:
     """Alert policy (companion.policy). Cycles count control cycles of one requirement."""
 
@@ -83,6 +72,19 @@ class PolicyConfig:
     intervene_cycles: int = 1
     intervene_within_s: float = 2.0  # > 0: that quantile's breach within this time (s); 0: any
     intervene_margin: float = 0.0  # > 0: also |metric| >= threshold - margin (m / deg); 0: off
+
+
+@dataclass(frozen=True)
+class RequirementConfig:
+    """One requirement: threshold in the requirement's units (m or deg), its model, and its own
+    alert policy (``policy``: None = the top-level ``MonitorConfig.policy``)."""
+
+    requirement: Requirement
+    enabled: bool = True
+    threshold: float = 5.0
+    model: str = ""  # "default:cte" / "default:he" or a path to an artifact
+    intervene: bool = True  # escalation sends the action (False: "action: warn", alerts only)
+    policy: PolicyConfig | None = None
 
 
 @dataclass(frozen=True)
@@ -178,6 +180,11 @@ class MonitorConfig:
     def requirement(self, r: Requirement) -> RequirementConfig:
         return self.cte if r is Requirement.CTE else self.he
 
+    def policy_for(self, r: Requirement) -> PolicyConfig:
+        """Requirement ``r``'s alert policy: its own, else the top-level one."""
+        own = self.requirement(r).policy
+        return self.policy if own is None else own
+
     @property
     def enabled_requirements(self) -> tuple[Requirement, ...]:
         return tuple(r for r in Requirement if self.requirement(r).enabled)
@@ -238,6 +245,19 @@ def _plain(dc: Any) -> dict[str, Any]:
     return {f.name: getattr(dc, f.name) for f in fields(dc)}
 
 
+def _dump_requirement(cfg: MonitorConfig, r: RequirementConfig, unit_key: str) -> dict[str, Any]:
+    d = {
+        "enabled": r.enabled,
+        unit_key: r.threshold,
+        "model": r.model,
+        "action": "intervene" if r.intervene else "warn",
+    }
+    # Always written ({} = the top-level policy), so a reload does not apply built-in overrides.
+    own = _plain(cfg.policy_for(r.requirement))
+    d["policy"] = {k: v for k, v in own.items() if getattr(cfg.policy, k) != v}
+    return d
+
+
 def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
     rw = cfg.runway
     est = cfg.mavlink.estimator
@@ -256,18 +276,8 @@ def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
             "elevation_m": rw.elevation_m,
         },
         "requirements": {
-            "cte": {
-                "enabled": cfg.cte.enabled,
-                "threshold_m": cfg.cte.threshold,
-                "model": cfg.cte.model,
-                "action": "intervene" if cfg.cte.intervene else "warn",
-            },
-            "he": {
-                "enabled": cfg.he.enabled,
-                "threshold_deg": cfg.he.threshold,
-                "model": cfg.he.model,
-                "action": "intervene" if cfg.he.intervene else "warn",
-            },
+            "cte": _dump_requirement(cfg, cfg.cte, "threshold_m"),
+            "he": _dump_requirement(cfg, cfg.he, "threshold_deg"),
         },
         "policy": _plain(cfg.policy),
         "action": {"profile": cfg.action.profile.value, "action": cfg.action.action.value},

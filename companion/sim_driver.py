@@ -57,6 +57,9 @@ class ClosedLoopRun:
     pilot_s: float | None
     cycles: int
     forecast_latency_ms: tuple[float, ...]
+    # (start_s, end_s) of every violation of each requirement (true state, world steps)
+    cte_violations: tuple[tuple[float, float], ...] = ()
+    he_violations: tuple[tuple[float, float], ...] = ()
 
     def first_violation_s(self, req: Requirement) -> float | None:
         return self.first_cte_violation_s if req is Requirement.CTE else self.first_he_violation_s
@@ -69,6 +72,28 @@ class ClosedLoopRun:
             if a.kind in ("predicted_violation", "escalation")
             and (req is None or a.requirement == req.value)
         ]
+
+
+class _Spans:
+    """Violation intervals (start_s, end_s) per requirement from per-step flags."""
+
+    def __init__(self) -> None:
+        self.done: dict[str, list[tuple[float, float]]] = {"cte": [], "he": []}
+        self.since: dict[str, float | None] = {"cte": None, "he": None}
+
+    def step(self, t: float, cte: bool, he: bool) -> None:
+        for name, on in (("cte", cte), ("he", he)):
+            since = self.since[name]
+            if on and since is None:
+                self.since[name] = t
+            elif not on and since is not None:
+                self.done[name].append((since, t))
+                self.since[name] = None
+
+    def closed(self, name: str, t_end: float) -> tuple[tuple[float, float], ...]:
+        since = self.since[name]
+        tail = [(since, t_end)] if since is not None else []
+        return tuple(self.done[name] + tail)
 
 
 class _SimAutopilot:
@@ -162,6 +187,7 @@ def run_closed_loop(
     fc_v = fh_v = None
     max_c, max_h = abs(float(world.cte_m[0])), abs(float(world.he_rad[0]))
     stopped_s = pilot_s = ended_s = None
+    spans = _Spans()  # violation intervals of the true state
 
     def handle(r: CycleResult, t_ns: int) -> None:
         nonlocal n_cycles
@@ -204,6 +230,7 @@ def run_closed_loop(
             fc_v = t
         if fh_v is None and h >= _HE_THR_RAD:
             fh_v = t
+        spans.step(t, c >= 5.0, h >= _HE_THR_RAD)
         if stopped_s is None and bool(world.stopped[0]) and bool(world.brake[0]):
             stopped_s = t
         if ended_s is None and (bool(world.done[0]) or stopped_s is not None):
@@ -247,6 +274,8 @@ def run_closed_loop(
         pilot_s=pilot_s,
         cycles=n_cycles,
         forecast_latency_ms=tuple(latencies),
+        cte_violations=spans.closed("cte", world.t_s),
+        he_violations=spans.closed("he", world.t_s),
     )
 
 

@@ -58,12 +58,13 @@ class RequirementSlot:
     def __init__(self, req: Requirement, cfg: MonitorConfig, f: Forecaster):
         self.req = req
         self.threshold = cfg.requirement(req).threshold
-        why = check_spec(req, f, cfg.policy.quantile)
+        pcfg = cfg.policy_for(req)  # the requirement's own decision quantile and policy
+        why = check_spec(req, f, pcfg.quantile)
         self.forecaster = f if why is None else None
         self.mismatch = why
         acts = cfg.action.acts and cfg.requirement(req).intervene  # per-requirement action
-        self.policy = RequirementPolicy(req, cfg.policy, acts)
-        self.q = cfg.policy.quantile
+        self.policy = RequirementPolicy(req, pcfg, acts)
+        self.q = pcfg.quantile
         self.deadline_ns = int(cfg.health.forecaster_deadline_ms * 1e6)
         self.deadline_misses = 0
         self.last_miss_ns: int | None = None
@@ -74,9 +75,7 @@ class RequirementSlot:
             self.k = spec.context_length
             self.dt = spec.dt_s
             self.levels = tuple(spec.quantiles)
-            self.qi = next(
-                i for i, lv in enumerate(self.levels) if abs(lv - cfg.policy.quantile) < 1e-9
-            )
+            self.qi = next(i for i, lv in enumerate(self.levels) if abs(lv - pcfg.quantile) < 1e-9)
             self.target_col = TARGET_COLUMNS[sch.target]
             self.past_cols = tuple(PAST_REAL_COLUMNS[n] for n in sch.past_real)
             self.cat_names = sch.static_cat

@@ -11,12 +11,16 @@ requirements:
     threshold_m: 5.0          # violation when |cte| >= 5 m
     model: "default:cte"      # the shipped model, or a path to a model artifact
     action: intervene         # intervene: escalation sends the action below | warn: alerts only
+    policy: {}                # this requirement's own policy: keys overriding the top-level
+                              # `policy` below (e.g. {quantile: 0.975}); {} = the top-level one
   he:
     enabled: true
     threshold_deg: 5.0        # violation when |he| >= 5 deg
     model: "default:he"
     action: warn              # he warns only: its forecaster is too imprecise for a stop
+    policy: {}
 
+# The alert policy of every requirement, unless its `requirements.<r>.policy` says otherwise.
 policy:
   quantile: 0.995             # decision quantile: alarm when its max over the horizon >= 0
   debounce_cycles: 2          # consecutive predicted cycles before the WARNING

@@ -9,7 +9,9 @@
      "lead_time_s": <lead time at alarm_quantile>,
      "baselines": {"reactive": {..., "margin": m}, "persistence": {...}},
      "y_noise_std": 0.0,
-     "reactive_lead_matched": {...}}
+     "reactive_lead_matched": {...},
+     "events": {"0.995": {warnings, share_followed_by_violation, warnings_per_nominal_hour,
+                          median_warning_duration_s, ...}, ..., "reactive": {...}}}
 
 A violation is predicted for a window when the maximum over the horizon of a quantile is >= 0
 and is true when the maximum of the actual metric over the horizon is >= 0. The reactive
@@ -17,6 +19,11 @@ baseline alarms when the current metric is >= -margin, the margin (target units)
 on the validation part; persistence forecasts the current value for every step and quantile.
 ``reactive_lead_matched`` is the reactive monitor at the smallest margin whose lead time is at
 least the forecaster's (at ``alarm_quantile``), for an F3 comparison at an equal lead time.
+
+``events``: the same alarms as a pilot would see them (models/alarm_events.py): per episode's
+test part, a warning is a run of consecutive alarmed windows (no debounce, no cooldown: the raw
+forecaster, not the monitor's policy), a nominal test part one without a violation of either
+requirement (the dataset carries both metrics).
 """
 
 from __future__ import annotations
@@ -26,6 +33,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from models.alarm_events import Timeline, alarm_event_metrics, intervals
 from models.api import Forecaster
 from models.metrics import ViolationMetrics, q_risk, violation_metrics
 from models.windowing import Part, WindowArrays, make_windows
@@ -110,6 +118,35 @@ def lead_matched_reactive(
     return best
 
 
+METRIC_COLUMNS = {"cte": "y_cte_m", "he": "y_he_deg"}
+
+
+def timelines(
+    dataset, w: WindowArrays, warn: np.ndarray, target: str, h: int, dt_s: float
+) -> list[Timeline]:
+    """One alarm Timeline per episode of ``w`` (windows ordered by episode and origin, stride
+    1): warnings of ``target`` from ``warn`` (N,) at the window origins, violations of both requirements
+    from the dataset's metric columns over the origins and the last window's horizon. Times
+    from the first origin; duration = the number of windows times ``dt_s``."""
+    cols, off = dataset.columns, dataset.offsets
+    first_row = {int(cols["episode"][off[i]]): int(off[i]) for i in range(len(off) - 1)}
+    out = []
+    cuts = np.flatnonzero(np.r_[True, w.episode[1:] != w.episode[:-1], True])
+    for a, b in zip(cuts[:-1], cuts[1:], strict=True):
+        o0, o1 = int(w.origin[a]), int(w.origin[b - 1])
+        t = np.arange(o1 + h - o0 + 1) * dt_s
+        rows = first_row[int(w.episode[a])] + np.arange(o0, o1 + h + 1)
+        viol = {r: intervals(t, cols[c][rows] >= 0.0) for r, c in METRIC_COLUMNS.items()}
+        warns = {target: intervals(t[: b - a], warn[a:b], end_s=(b - a) * dt_s)}
+        out.append(Timeline((b - a) * dt_s, warns, viol))
+    return out
+
+
+def _events(dataset, w: WindowArrays, warn, target: str, h: int, dt_s: float) -> dict:
+    tl = timelines(dataset, w, warn, target, h, dt_s)
+    return alarm_event_metrics(tl, {target: h * dt_s})[target].to_json()
+
+
 def perturb(w: WindowArrays, std: float, seed: int) -> WindowArrays:
     """Windows whose past metric carries i.i.d. Gaussian noise of ``std`` (target units), as the
     monitor's fused estimate would; targets stay the ground truth."""
@@ -151,6 +188,7 @@ def evaluate(
     y_now, y_next = test.y_past[:, -1], test.y_future[:, 0]
     risks = {q: q_risk(test.y_future, pred[:, :, i], q) for i, q in enumerate(spec.quantiles)}
     violation = {}
+    events = {}
     for i, q in enumerate(spec.quantiles):
         if q < 0.5:
             continue
@@ -158,7 +196,9 @@ def evaluate(
         violation[q] = violation_metrics(
             warn, actual, warn, y_now, y_next, test.episode, test.origin, dt
         )
+        events[qkey(q)] = _events(dataset, test, warn, spec.target, h, dt)
     margin = choose_margin(val, dt) if len(val) else 0.0
+    events["reactive"] = _events(dataset, test, y_now >= -margin, spec.target, h, dt)
     baselines = {"reactive": _reactive(test, margin, dt)}
     persist = _reactive(test, 0.0, dt)
     baselines["persistence"] = ViolationMetrics(**{**persist.__dict__, "margin": None})
@@ -179,7 +219,7 @@ def evaluate(
         "episodes_with_violation": int(len(np.unique(test.episode[actual]))),
         **(data_info or {}),
     }
-    extra = {"reactive_lead_matched": matched.to_json()}
+    extra = {"reactive_lead_matched": matched.to_json(), "events": events}
     return EvalReport(
         model, data, len(test), risks, violation, baselines, ALARM_QUANTILE, y_noise_std, extra
     )

@@ -23,7 +23,6 @@ def plot_timeline(
     run: ReplayRun,
     requirements: Sequence[Requirement],
     thresholds: dict[str, float],
-    quantile: float,
 ) -> None:
     import matplotlib
 
@@ -39,6 +38,7 @@ def plot_timeline(
         y = run.truth.y(r, thresholds[r])
         ax.plot(tt, y, color="black", lw=1.0, label="actual y (log position)")
         ct, fused, lo, med, hi = [], [], [], [], []
+        quantile = None  # the requirement's decision quantile, as its forecasts carry it
         for c in run.cycles:
             m = c.metric(req)
             f = c.forecast(req)
@@ -50,6 +50,7 @@ def plot_timeline(
                 lo.append(np.nan), med.append(np.nan), hi.append(np.nan)
                 continue
             levels = np.asarray(f.levels)
+            quantile = f.q
             q = np.asarray(f.quantiles)
             lo.append(float(q[:, 0].max()))
             med.append(float(q[:, int(np.argmin(np.abs(levels - 0.5)))].max()))
@@ -65,7 +66,7 @@ def plot_timeline(
                 alpha=0.25,
                 lw=0,
                 label=f"forecast max over horizon, q{min(levels):g}..q{quantile:g}"
-                if len(lo) and np.isfinite(hi).any()
+                if quantile is not None
                 else "forecast",
             )
             ax.plot(ct, med, color="tab:green", lw=0.8, label="forecast median (max over horizon)")

@@ -3,6 +3,9 @@
 Scoring definitions are in :mod:`replay.scoring`. All times in a summary are seconds since the
 first sample of the log (``*_s``); ``lead_times_s`` lists one lead time per warned violation.
 ``precision``/``recall``/``f3`` are null where undefined (no warning, no violation).
+``requirements.<r>.events`` (and ``events`` of the aggregate) are the event-level alarm metrics
+of models/alarm_events.py (warnings per nominal taxi hour, share followed by a violation,
+median warning duration) over ``timeline``: taxiing time, warning and violation intervals.
 """
 
 from __future__ import annotations
@@ -16,6 +19,7 @@ import numpy as np
 
 from companion.config import MonitorConfig, to_dict, to_yaml
 from companion.decisions import PolicyState, Requirement
+from models.alarm_events import Timeline, alarm_event_metrics, intervals
 from models.api import Forecaster
 from replay.driver import ReplayRun
 from replay.scoring import (
@@ -70,6 +74,37 @@ def score_requirement(
     return ev, st
 
 
+def timeline(run: ReplayRun, config: MonitorConfig) -> Timeline:
+    """The run as models.alarm_events sees it (s since the first sample): taxiing time (cycles
+    with an active taxi run), warning events of the enabled requirements, violations of both
+    requirements from the logged positions."""
+    t0 = run.first_t_ns or 0
+    ct = np.asarray([c.t_ns for c in run.cycles], dtype=np.int64)
+    active = [c.episode.active for c in run.cycles]
+    taxi_s = sum(e - s for s, e in intervals((ct - t0) / 1e9, active))
+    warns = {}
+    for req in config.enabled_requirements:
+        ser = requirement_series(run, req)
+        warns[req.value] = [
+            ((w.start_ns - t0) / 1e9, (w.end_ns - t0) / 1e9)
+            for w in warning_events(req.value, ser["t_ns"], ser["warned"])
+        ]
+    tt = (run.truth.t_ns - t0) / 1e9
+    viol = {
+        r.value: intervals(tt, run.truth.y(r.value, config.requirement(r).threshold) >= 0.0)
+        for r in Requirement
+    }
+    return Timeline(taxi_s, warns, viol)
+
+
+def _timeline_json(tl: Timeline) -> dict:
+    return {"duration_s": tl.duration_s, "warnings": tl.warnings, "violations": tl.violations}
+
+
+def _events(timelines: Sequence[Timeline], horizons: dict[str, float]) -> dict[str, dict]:
+    return {r: m.to_json() for r, m in alarm_event_metrics(timelines, horizons).items()}
+
+
 def summarize(
     run: ReplayRun,
     config: MonitorConfig,
@@ -81,6 +116,7 @@ def summarize(
     lead: list[float] = []
     missed: list[dict] = []
     false: list[dict] = []
+    horizons: dict[str, float] = {}
     for req in config.enabled_requirements:
         if req not in forecasters:
             continue
@@ -92,6 +128,7 @@ def summarize(
             "units": req.units,
             "horizon_s": h_s,
             "model": forecasters[req].spec.kind,
+            "quantile": config.policy_for(req).quantile,
             "warnings": ev.warnings,
             "violations": ev.violations,
             "violations_at_start": ev.violations_at_start,
@@ -108,6 +145,7 @@ def summarize(
         }
         for k in tot:
             tot[k] += getattr(ev, k)
+        horizons[req.value] = h_s
         lead += ev.lead_times_s
         missed += [{"requirement": req.value, "t_s": t} for t in ev.missed_s]
         false += [{"requirement": req.value, "t_s": t} for t in ev.false_warnings_s]
@@ -119,6 +157,9 @@ def summarize(
         actions += len(c.actions)
     p = tot["tp"] / (tot["tp"] + tot["fp"]) if tot["tp"] + tot["fp"] else None
     r = tot["tp"] / (tot["tp"] + tot["fn"]) if tot["tp"] + tot["fn"] else None
+    tl = timeline(run, config)
+    for name, ev_json in _events([tl], horizons).items():
+        per[name]["events"] = ev_json  # event-level alarm metrics (models/alarm_events.py)
     return {
         "source": run.path,
         "kind": run.kind,
@@ -137,6 +178,7 @@ def summarize(
         "false_warnings": false,
         "quantile": config.policy.quantile,
         "requirements": per,
+        "timeline": _timeline_json(tl),
         "alerts": alerts,
         "actions": actions,
         "bad_packets": run.stats.bad_packets,
@@ -161,6 +203,9 @@ def aggregate(summaries: Sequence[dict], config: MonitorConfig) -> dict:
     out["lead_times_s"] = [t for s in summaries for t in s["lead_times_s"]]
     out["missed"] = [dict(m, source=s["source"]) for s in summaries for m in s["missed"]]
     out["quantile"] = config.policy.quantile
+    horizons = {r: d["horizon_s"] for s in summaries for r, d in s["requirements"].items()}
+    tls = [Timeline(**s["timeline"]) for s in summaries]
+    out["events"] = _events(tls, horizons)
     out["bad_packets"] = sum(s["bad_packets"] for s in summaries)
     out["log_duration_s"] = sum(s["log_duration_s"] for s in summaries)
     out["wall_s"] = sum(s["wall_s"] for s in summaries)

@@ -26,7 +26,18 @@ def replay_config(path: str | None, quantile: float | None) -> MonitorConfig:
     if quantile is not None:
         if not (isinstance(quantile, float) and math.isfinite(quantile) and 0 < quantile < 1):
             raise ReplayError(f"--quantile {quantile}: expected a number in (0, 1)")
-        cfg = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, quantile=quantile))
+        own = {  # --quantile is every requirement's decision quantile
+            r.value: dataclasses.replace(
+                cfg.requirement(r),
+                policy=None
+                if cfg.requirement(r).policy is None
+                else dataclasses.replace(cfg.requirement(r).policy, quantile=quantile),
+            )
+            for r in Requirement
+        }
+        cfg = dataclasses.replace(
+            cfg, policy=dataclasses.replace(cfg.policy, quantile=quantile), **own
+        )
     return cfg
 
 
@@ -97,7 +108,7 @@ def write_file_report(
     write_config(d / "config.yaml", cfg)
     write_monitor_mcap(d / "monitor.mcap", run.cycles, run.truth, thresholds)
     reqs = [r for r in cfg.enabled_requirements if r in forecasters]
-    plot_timeline(d / "timeline.png", run, reqs, thresholds, cfg.policy.quantile)
+    plot_timeline(d / "timeline.png", run, reqs, thresholds)
 
 
 def run_replay(

@@ -76,3 +76,24 @@ def test_prevented_early_counts_only_prevented_violations_answered_over_10s_befo
         _row(None, 20.0, None),  # nominal run
     ]
     assert prevented_early(rows, "cte", 10.0) == 1
+
+
+def test_timeline_warning_lasts_from_first_breach_alert_to_its_clear_or_the_run_end():
+    from bench.closed_loop import timeline
+    from companion.sim_driver import AlertRecord
+
+    class Run:
+        duration_s = 100.0
+        cte_violations = ((20.0, 22.0),)
+        he_violations = ()
+        alerts = (
+            AlertRecord(10.0, 4, "predicted_violation", "cte", ""),
+            AlertRecord(11.0, 2, "escalation", "cte", ""),  # same warning, escalated
+            AlertRecord(15.0, 6, "clear", "cte", ""),
+            AlertRecord(30.0, 6, "episode", None, ""),
+            AlertRecord(90.0, 4, "predicted_violation", "he", ""),  # never cleared
+        )
+
+    tl = timeline(Run())
+    assert tl.warnings == {"cte": [(10.0, 15.0)], "he": [(90.0, 100.0)]}
+    assert tl.violations == {"cte": [(20.0, 22.0)], "he": []} and not tl.nominal

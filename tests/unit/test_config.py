@@ -232,3 +232,30 @@ def test_requirement_action_warn_keeps_that_requirement_from_intervening():
     assert cfg.cte.intervene and not cfg.he.intervene
     assert RequirementSlot(Requirement.CTE, cfg, TrendForecaster("cte")).policy.act
     assert not RequirementSlot(Requirement.HE, cfg, TrendForecaster("he")).policy.act
+
+
+def test_each_requirement_has_its_own_decision_quantile_and_policy():
+    from companion.slots import RequirementSlot
+    from companion.testing_forecaster import TrendForecaster
+
+    data = {
+        "policy": {"quantile": 0.975, "cooldown_s": 20.0},
+        "requirements": {"he": {"policy": {"quantile": 0.95, "debounce_cycles": 3}}},
+    }
+    cfg = config_from_dict(data)
+    cte, he = cfg.policy_for(Requirement.CTE), cfg.policy_for(Requirement.HE)
+    assert (cte.quantile, cte.debounce_cycles, cte.cooldown_s) == (0.975, 2, 20.0)
+    # he's own keys win; the others come from the top-level policy
+    assert (he.quantile, he.debounce_cycles, he.cooldown_s) == (0.95, 3, 20.0)
+    slot = RequirementSlot(Requirement.HE, cfg, TrendForecaster("he"))
+    assert slot.q == 0.95 and slot.policy.cfg.debounce_cycles == 3
+    assert config_from_dict(to_dict(cfg)) == cfg  # round trip keeps both policies
+
+
+def test_a_bad_requirement_policy_value_names_its_key():
+    data = {"requirements": {"cte": {"policy": {"quantile": 0.3}}}}
+    with pytest.raises(ConfigError, match=r"requirements\.cte\.policy\.quantile"):
+        config_from_dict(data)
+    data = {"requirements": {"he": {"policy": {"no_such_key": 1}}}}
+    with pytest.raises(ConfigError, match=r"requirements\.he\.policy\.no_such_key: unknown key"):
+        config_from_dict(data)

@@ -65,3 +65,22 @@ def test_noise_ablation_perturbs_inputs_not_truth():
     v0, v1 = clean.violation[0.5], noisy.violation[0.5]
     assert v0.tp + v0.fn == v1.tp + v1.fn  # same true violations
     assert (v0.tp, v0.fp) != (v1.tp, v1.fp)
+
+
+def test_events_count_runs_of_alarmed_windows_per_episode():
+    from models.evaluate import timelines
+
+    report = evaluate(Persistence(), DS)
+    ev = json.loads(report.to_json())["events"]
+    assert set(ev) == {"0.5", "0.95", "0.975", "0.995", "reactive"}
+    test = make_windows(DS, FeatureSchema.for_target("cte"), 9, 3, Part.TEST)
+    warn = test.y_past[:, -1] >= 0  # persistence: every quantile is the current value
+    new_run = warn & ~np.r_[False, warn[:-1] & (test.episode[1:] == test.episode[:-1])]
+    e = ev["0.995"]
+    assert e["warnings"] == int(new_run.sum()) > 0
+    # a warning raised while the metric is >= 0 is followed by (is in) a violation
+    assert e["share_followed_by_violation"] == 1.0 and e["false_warnings"] == 0
+    tl = timelines(DS, test, warn, "cte", 3, 1.0)
+    assert len(tl) == len(np.unique(test.episode))
+    assert sum(t.duration_s for t in tl) == len(test)
+    assert e["hours"] == round(len(test) / 3600.0, 4)

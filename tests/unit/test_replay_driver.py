@@ -138,3 +138,18 @@ def test_progress_bar_reports_bytes_read_on_request(log, setup, capsys):
     assert log.name in err and "B" in err
     replay_file(log, cfg, fc, progress=False)
     assert capsys.readouterr().err == ""
+
+
+def test_summary_reports_event_level_alarm_metrics_consistent_with_scoring(log, setup):
+    cfg, fc = setup
+    run = replay_file(log, cfg, fc)
+    s = summarize(run, cfg, fc)
+    for r, d in s["requirements"].items():
+        ev = d["events"]
+        assert ev["warnings"] == d["warnings"]  # the same warning events
+        # replay/scoring's fp: no violation sample in [start, end + h]; intervals can only
+        # overlap more, so never more false warnings than fp
+        assert ev["false_warnings"] <= d["fp"]
+        assert ev["horizon_s"] == d["horizon_s"], r
+    assert s["timeline"]["duration_s"] <= run.log_duration_s + 1e-9
+    assert any(d["events"]["warnings"] for d in s["requirements"].values())
