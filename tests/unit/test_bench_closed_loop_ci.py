@@ -80,7 +80,7 @@ def test_prevented_early_counts_only_prevented_violations_answered_over_10s_befo
 
 def test_timeline_warning_lasts_from_first_breach_alert_to_its_clear_or_the_run_end():
     from bench.closed_loop import timeline
-    from companion.sim_driver import AlertRecord
+    from harness.sim_driver import AlertRecord
 
     class Run:
         duration_s = 100.0
