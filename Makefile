@@ -4,7 +4,7 @@ PYTHON ?= python3
 BIN    := $(VENV)/bin
 STAMP  := $(VENV)/.installed
 
-.PHONY: demo test lint format setup clean
+.PHONY: demo test test-variant lint format setup clean
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -29,6 +29,11 @@ format: $(STAMP)
 
 test: lint
 	$(BIN)/python -m pytest -q
+	$(MAKE) test-variant
+
+# The numerical tests again under other BLAS and SIMD kernels and 2 threads (.ci/numerics-variant).
+test-variant: $(STAMP)
+	PYTHON=$(BIN)/python .ci/numerics-variant
 
 clean:
 	rm -rf $(VENV) build *.egg-info .pytest_cache

@@ -45,10 +45,8 @@ import math
 import numpy as np
 import torch
 import torch.nn.functional as F
+from rounding import U32
 from torch.overrides import TorchFunctionMode
-
-U32 = 2.0**-24  # unit roundoff of float32
-
 
 _STRUCT = {
     "reshape", "view", "transpose", "permute", "t", "unsqueeze", "squeeze", "flatten", "expand",
@@ -328,12 +326,13 @@ class Float32Bound(TorchFunctionMode):
 
 
 def float64_and_sigma(
-    module, *inputs, method: str = "forward", params: bool = True
+    module, *inputs, method: str = "forward", params: bool = True, select=None
 ) -> tuple[np.ndarray, np.ndarray]:
     """``module.<method>(*inputs)`` in float64 (a float64 copy of ``module``, float inputs
     converted) and the float32 rounding scale sigma of each output element (module doc).
     ``params=False`` leaves out the one-time rounding of the parameters (0.01 % of sigma for
-    the TFT at state 160, and a third of the time)."""
+    the TFT at state 160, and a third of the time). ``select``: a function of the output
+    (e.g. a slice) to keep, when sigma of every element would cost too much."""
     import copy
 
     m64 = copy.deepcopy(module).double()
@@ -341,6 +340,8 @@ def float64_and_sigma(
     mode = Float32Bound()
     with mode:
         out = getattr(m64, method)(*args)
+        if select is not None:
+            out = select(out)
     prm = list(m64.parameters()) if params else []
     if mode.quantile_inputs:  # DeepAR: quantiles of sample paths
         (paths,) = mode.quantile_inputs  # (B, N, h), quantiles taken over N
@@ -368,3 +369,28 @@ def assert_float32_close(got, exact, sigma, what: str, implementations: int = 1)
         f"{what}: |error| {err[worst]:.3g} > {tol[worst]:.3g} (= {implementations} x "
         f"{LAMBDA} sigma, float32 rounding analysis) at {worst}"
     )
+
+
+def forecaster_float64_and_sigma(module, normalizer, batch, params: bool = False):
+    """A forecaster's whole computation on raw windows ``batch`` (models.api.WindowBatch):
+    z-score inputs, ``module``, outputs back to target units; in float64, with the float32
+    rounding scale of each (B, h, Q) output (the normalisation's roundings included)."""
+    import copy
+
+    n = normalizer
+    m64 = copy.deepcopy(module).double()
+
+    def t(x):
+        return torch.as_tensor(np.asarray(x, np.float64))
+
+    mode = Float32Bound()
+    with mode:
+        y = (t(batch.y_past) - float(n.y_mean)) / float(n.y_std)
+        past = (t(batch.past_real) - t(n.past_mean)) / t(n.past_std)
+        sreal = (t(batch.static_real) - t(n.static_mean)) / t(n.static_std)
+        cat = torch.as_tensor(np.asarray(batch.static_cat, np.int64))
+        args = {"y_past": y, "past_real": past, "static_cat": cat, "static_real": sreal}
+        names = [d.name for d in m64.describe_inputs()]
+        out = m64(*(args[k] for k in names)) * float(n.y_std) + float(n.y_mean)
+    prm = list(m64.parameters()) if params else []
+    return out.detach().numpy(), mode.sigma(out, prm)

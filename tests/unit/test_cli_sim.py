@@ -124,6 +124,8 @@ def test_sim_episode_reproduces_the_dataset_episode(tmp_path, capsys):
     s = json.loads(out)
     assert rc == 0
     assert s["duration_s"] == float(ep["t_s"][-1])
-    assert s["max_abs_cte_m"] == pytest.approx(float(abs(ep["cte_act_m"]).max()), abs=1e-5)
+    # the summary's float64 maximum against the float32 column: one rounding, u32 relative
+    want = float(abs(ep["cte_act_m"]).max())
+    assert s["max_abs_cte_m"] == pytest.approx(want, rel=2.0**-24, abs=0)
     rc, _, err = _run(["sim", "--seed", "9", "--episode", "4", "--scenarios", "4"], capsys)
     assert rc == 2 and "--episode" in err

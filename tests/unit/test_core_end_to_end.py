@@ -167,6 +167,8 @@ def test_outward_heading_input_is_the_fused_heading_signed_by_the_fused_cte():
     assert abs(cte) > 1.0 and abs(he) > 1.0  # away from the centerline, heading off it
     side = 1.0 if cte > 0 else -1.0
     est = last.metric(Requirement.CTE).estimated
+    # the same fused values through the window (float64: a few u64 of |value| <= 90 off, far
+    # inside 1e-6; the 0.01 / 0.1 tolerances above are the filter's smoothing, not rounding)
     assert w.past_real[-1, 1] == pytest.approx(he * side, abs=1e-6)
     assert w.past_real[-1, 0] == pytest.approx(est, abs=1e-6)
     assert w.past_real[-1, 2] == pytest.approx(est * side, abs=1e-6)

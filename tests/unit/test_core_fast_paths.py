@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 from filterpy.kalman import KalmanFilter
+from rounding import U64
 
 from companion.fusion import _Channel
 from geometry import KMWH_04, Runway
@@ -21,16 +22,29 @@ from replay.errors import LogFormatError
 from replay.synth import VIOLATING, synth_packets, write_tlog
 from replay.tlog import TlogSource
 
+# rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
+pytestmark = pytest.mark.numerics
+
 RUNWAYS = (KMWH_04, Runway("alpine", 47.2, 8.5, 1.1, 3000.0, 45.0, 400.0))
 
 
+# The two runway-frame paths do the same float64 operations in the same order, with math's
+# sin/cos/sqrt in one and numpy's in the other. Those may differ by a few ulp where numpy uses
+# its own SIMD kernels (AVX-512 builds), and every intermediate is an ECEF coordinate or
+# difference of magnitude <= N + alt ~ 6.4e6 m: about 12 operations, each off by <= 4 ulp of
+# that, bound the difference of along and cte by 64 u64 * 6.4e6 m = 4.6e-8 m. The heading wrap
+# is subtraction and fmod only, exactly rounded in IEEE 754: equal on every machine.
+FRAME_TOL_M = 64 * U64 * 6.4e6
+
+
 @pytest.mark.parametrize("rw", RUNWAYS, ids=lambda r: r.name)
-def test_scalar_runway_frame_equals_to_runway_bit_for_bit(rw):
+def test_scalar_runway_frame_equals_to_runway_within_float64_rounding(rw):
     rng = random.Random(0)
     for _ in range(2000):
         lat, lon = rw.from_runway(rng.uniform(-500, 4000), rng.uniform(-200, 200))
         lat, lon = float(lat) + rng.gauss(0, 1e-3), float(lon) + rng.gauss(0, 1e-3)
-        assert rw.to_runway_scalar(lat, lon) == tuple(float(v) for v in rw.to_runway(lat, lon))
+        fast, ref = rw.to_runway_scalar(lat, lon), rw.to_runway(lat, lon)
+        assert fast == pytest.approx(tuple(float(v) for v in ref), rel=0, abs=FRAME_TOL_M)
         h = rng.uniform(-10.0, 10.0)
         assert rw.heading_error_scalar(h) == float(rw.heading_error(h))
 
@@ -48,8 +62,16 @@ def _cv(dt, q):
     return F, q * np.array([[dt2 * dt2 / 4.0, dt2 * dt / 2.0], [dt2 * dt / 2.0, dt2]])
 
 
+# Both filters do the same float64 maths (~40 operations a predict + update, values of the
+# state and covariance's own magnitude). Written without the filter's contraction (a stable
+# filter damps old errors), n steps add at most 40 n rounding errors of u64 times the largest
+# magnitude seen: the tolerance at step n, over 300 steps at most 1.3e-12 of it.
+def _kf_tol(steps: int, values) -> float:
+    return 40 * steps * U64 * max(1.0, *(abs(v) for v in values))
+
+
 @pytest.mark.parametrize("dim_z", [1, 2])
-def test_float_kalman_channel_matches_filterpy_to_1e12(dim_z):
+def test_float_kalman_channel_matches_filterpy_within_float64_rounding(dim_z):
     rng = random.Random(dim_z)
     q = 0.3
     R = np.diag([0.8, 0.2]) if dim_z == 2 else np.array([[0.01]])
@@ -76,7 +98,7 @@ def test_float_kalman_channel_matches_filterpy_to_1e12(dim_z):
             kf.update(np.array(z).reshape(dim_z, 1))
         mine = (ch.x0, ch.x1, ch.p00, ch.p01, ch.p10, ch.p11)
         ref = (*kf.x[:, 0], *kf.P.ravel())
-        assert mine == pytest.approx(ref, rel=1e-12, abs=1e-15), i
+        assert mine == pytest.approx(ref, rel=0, abs=_kf_tol(i + 1, ref)), i
 
 
 def _tlog(tmp_path: Path) -> bytes:

@@ -4,9 +4,17 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from rounding import U64
 
 from companion.windows import COL_CTE_EST, COL_HE_EST, COL_Y_CTE, COL_Y_HE, History
 
+# rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
+pytestmark = pytest.mark.numerics
+
+# Windows are float64 linear interpolations of linear series: each value is off by a few
+# roundings (the grid time t - j dt, the lerp) of u64 times the magnitudes involved (times
+# <= 60 s, values <= 1100, slopes <= 10 per s): 16 u64 * 2000 ~ 3.6e-12.
+TOL = 16 * U64 * 2000
 CAT = np.array([1, 2], dtype=np.int64)
 REAL = np.array([0.5, -1.0])
 
@@ -26,9 +34,9 @@ def test_window_samples_the_history_on_the_model_grid_ending_now():
     h = History(span_s=10.0, dt_s=1.0)
     _fill(h, 12.3, hz=10)
     w = _win(h, 12.3)
-    assert w.y_past == pytest.approx(np.arange(4.3, 12.31, 1.0))
-    assert w.past_real[:, 0] == pytest.approx(10 * np.arange(4.3, 12.31, 1.0))
-    assert w.past_real[:, 1] == pytest.approx(100 + np.arange(4.3, 12.31, 1.0))
+    assert w.y_past == pytest.approx(np.arange(4.3, 12.31, 1.0), rel=0, abs=TOL)
+    assert w.past_real[:, 0] == pytest.approx(10 * np.arange(4.3, 12.31, 1.0), rel=0, abs=TOL)
+    assert w.past_real[:, 1] == pytest.approx(100 + np.arange(4.3, 12.31, 1.0), rel=0, abs=TOL)
     assert w.past_real.shape == (9, 2) and w.static_cat is CAT and w.static_real is REAL
 
 
@@ -36,7 +44,7 @@ def test_other_target_column():
     h = History(span_s=10.0, dt_s=1.0)
     _fill(h, 9.0, hz=4)
     w = h.window(int(9e9), 9, 1.0, COL_Y_HE, (COL_CTE_EST,), CAT, REAL)
-    assert w.y_past == pytest.approx(-np.arange(1.0, 9.01))
+    assert w.y_past == pytest.approx(-np.arange(1.0, 9.01), rel=0, abs=TOL)
     assert w.past_real.shape == (9, 1)
 
 
@@ -55,7 +63,7 @@ def test_memory_is_bounded_however_fast_rows_arrive():
     _fill(h, 60.0, hz=200)  # 200 Hz for a minute
     assert h.cap == cap and (h._t.nbytes, h._v.nbytes) == before
     w = _win(h, 60.0)
-    assert w is not None and w.y_past == pytest.approx(np.arange(52.0, 60.01), abs=1e-6)
+    assert w is not None and w.y_past == pytest.approx(np.arange(52.0, 60.01), rel=0, abs=TOL)
 
 
 def test_a_gap_longer_than_two_steps_restarts_the_history():

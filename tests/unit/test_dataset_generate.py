@@ -4,6 +4,7 @@ import hashlib
 
 import numpy as np
 import pytest
+from rounding import U32
 
 from models.dataset import COLUMN_NAMES, load_dataset, save_dataset
 from sim.errors import SimError
@@ -11,6 +12,13 @@ from sim.generate import generate_dataset
 from sim.world import WorldConfig
 
 SHORT = WorldConfig(taxi_distance_m=60.0)  # ~12 s episodes: fast tests
+
+
+def _metric_of(y: np.ndarray, x: np.ndarray) -> bool:
+    """y = |x| - 5, both stored float32 from float64: x and y each rounded once (u32 |x|,
+    u32 |y|), and the check's own float32 subtraction once more (u32 |y|)."""
+    err = np.abs(y.astype(np.float64) - (np.abs(x.astype(np.float64)) - 5.0))
+    return bool(np.all(err <= U32 * (np.abs(x) + 2 * np.abs(y))))
 
 
 def _digest(path):
@@ -46,8 +54,8 @@ def test_generated_dataset_follows_schema_and_metric_definitions(tmp_path):
     back = load_dataset(p)
     c = back.columns
     assert back.n_episodes == 4 and back.dt_s == 1.0 and back.seed == 0
-    assert np.allclose(c["y_cte_m"], np.abs(c["cte_act_m"]) - 5.0, atol=1e-5)
-    assert np.allclose(c["y_he_deg"], np.abs(c["he_act_deg"]) - 5.0, atol=1e-5)
+    for y, x in (("y_cte_m", "cte_act_m"), ("y_he_deg", "he_act_deg")):
+        assert _metric_of(c[y], c[x]), y
     for i in range(4):
         ep = back.episode(i)
         assert ep["t_s"][0] == 0.0 and np.all(np.diff(ep["t_s"]) == 1.0)

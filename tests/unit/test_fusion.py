@@ -1,4 +1,10 @@
-"""Fusion: runway-frame Kalman filters, Mahalanobis gating of GPS glitches, coasting."""
+"""Fusion: runway-frame Kalman filters, Mahalanobis gating of GPS glitches, coasting.
+
+Tolerances: 0.01 m / 0.01 deg / 0.05 m / 0.2 deg are how close the filter gets to a noiseless
+truth in the time given (its convergence, not rounding). 1e-6 where the answer is a value
+passed through: float64 operations on values <= 1e4 (along-track metres) are off by a few
+u64 * 1e4 ~ 1e-11, far inside it.
+"""
 
 from __future__ import annotations
 
@@ -10,6 +16,9 @@ import pytest
 from companion.config import FusionConfig
 from companion.fusion import FixOutcome, Fusion, HeadingSource
 from geometry import KMWH_04
+
+# rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
+pytestmark = pytest.mark.numerics
 
 RW = KMWH_04
 S, C = math.sin(RW.heading_rad), math.cos(RW.heading_rad)

@@ -8,8 +8,19 @@ import numpy as np
 import pytest
 from filterpy.common import Q_discrete_white_noise
 from filterpy.kalman import KalmanFilter
+from rounding import U64
 
 from companion.fusion import FixOutcome, _Channel
+
+# rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
+pytestmark = pytest.mark.numerics
+
+
+# Same float64 maths in both (~40 operations a step): after n steps the difference is at most
+# 40 n u64 times the largest magnitude of the state or covariance (no credit taken for the
+# filter damping old errors); 200 steps: 8.9e-13 of it.
+def _tol(steps: int, *values) -> float:
+    return 40 * steps * U64 * max(1.0, *(float(np.max(np.abs(v))) for v in values))
 
 
 def _reference(dim_z: int, accel_var: float, R: np.ndarray, x0, P0) -> KalmanFilter:
@@ -33,7 +44,7 @@ def test_channel_matches_filterpy_predict_update_joseph_form(dim_z):
     z = rng.normal(size=2)
     assert ch.step(t_ns, z[0], z[1] if dim_z == 2 else None, P0) is FixOutcome.ACCEPTED
     kf = _reference(dim_z, accel_var, R, (z[0], z[1] if dim_z == 2 else 0.0), P0)
-    for _ in range(200):
+    for step in range(1, 201):
         dt_ns = int(rng.integers(20_000_000, 400_000_000))
         t_ns += dt_ns
         dt = dt_ns * 1e-9
@@ -43,7 +54,6 @@ def test_channel_matches_filterpy_predict_update_joseph_form(dim_z):
         kf.Q = Q_discrete_white_noise(dim=2, dt=dt, var=accel_var)
         kf.predict()
         kf.update(z[:dim_z])  # filterpy's update uses the Joseph form too
-        np.testing.assert_allclose([ch.x0, ch.x1], kf.x, rtol=1e-9, atol=1e-9)
-        np.testing.assert_allclose(
-            [[ch.p00, ch.p01], [ch.p10, ch.p11]], kf.P, rtol=1e-9, atol=1e-12
-        )
+        tol = _tol(step, kf.x, kf.P)
+        np.testing.assert_allclose([ch.x0, ch.x1], kf.x, rtol=0, atol=tol)
+        np.testing.assert_allclose([[ch.p00, ch.p01], [ch.p10, ch.p11]], kf.P, rtol=0, atol=tol)

@@ -1,11 +1,25 @@
-"""Runway geometry: round trips, a hand-computed point, sign conventions."""
+"""Runway geometry: round trips, a hand-computed point, sign conventions.
+
+Tolerances: 0.3 m against the hand-computed local-plane point is that approximation's own
+error at 1 km (not rounding). The rest is float64 rounding: a round trip through ECEF works on
+coordinates of ~6.4e6 m, so each of its ~40 operations (Bowring's three refinements included)
+is off by <= 4 ulp of that: 160 u64 * 6.4e6 m = 1.1e-7 m; a heading wrap is a few operations on
+angles <= 2 pi: 8 u64 * 2 pi.
+"""
 
 import math
 
 import numpy as np
 import pytest
+from rounding import U64
 
 from geometry import KMWH_04, Runway, wrap_angle
+
+# rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
+pytestmark = pytest.mark.numerics
+
+ROUND_TRIP_M = 160 * U64 * 6.4e6
+ANGLE = 8 * U64 * 2 * math.pi
 
 A = 6378137.0
 E2 = (1 / 298.257223563) * (2 - 1 / 298.257223563)
@@ -51,22 +65,26 @@ def test_round_trip_runway_frame_to_wgs84_and_back():
     cte = np.linspace(-12.0, 12.0, 25)
     lat, lon = KMWH_04.from_runway(along, cte)
     a2, c2 = KMWH_04.to_runway(lat, lon)
-    assert np.max(np.abs(a2 - along)) < 1e-4
-    assert np.max(np.abs(c2 - cte)) < 1e-4
+    assert np.max(np.abs(a2 - along)) <= ROUND_TRIP_M
+    assert np.max(np.abs(c2 - cte)) <= ROUND_TRIP_M
 
 
 def test_heading_error_is_positive_when_nose_points_left():
     rw = KMWH_04
-    assert rw.heading_error(rw.heading_rad - 0.1) == pytest.approx(0.1)  # CCW of runway: left
-    assert rw.heading_error(rw.heading_rad + 0.1) == pytest.approx(-0.1)
+    assert rw.heading_error(rw.heading_rad - 0.1) == pytest.approx(
+        0.1, rel=0, abs=ANGLE
+    )  # CCW of runway: left
+    assert rw.heading_error(rw.heading_rad + 0.1) == pytest.approx(-0.1, rel=0, abs=ANGLE)
     for he in (-3.0, -0.2, 0.0, 0.4, 3.0):
-        assert rw.heading_error(rw.heading_from_error(he)) == pytest.approx(he)
+        assert rw.heading_error(rw.heading_from_error(he)) == pytest.approx(he, rel=0, abs=ANGLE)
 
 
 def test_heading_error_wraps_across_north():
     rw = Runway("N", 47.0, -119.0, math.radians(2.0), 1000.0, 20.0)
-    assert rw.heading_error(math.radians(358.0)) == pytest.approx(math.radians(4.0))
-    assert float(wrap_angle(3 * math.pi)) == pytest.approx(-math.pi)
+    assert rw.heading_error(math.radians(358.0)) == pytest.approx(
+        math.radians(4.0), rel=0, abs=ANGLE
+    )
+    assert float(wrap_angle(3 * math.pi)) == pytest.approx(-math.pi, rel=0, abs=ANGLE)
 
 
 def test_runway_from_endpoints_recovers_heading_and_length():

@@ -3,11 +3,15 @@ ordering they promise."""
 
 import pytest
 import torch
+from f32_bound import assert_float32_close, float64_and_sigma
 
 from models.api import QUANTILES
 from models.config import PRESETS
 from models.layers import ModelDims, NonCrossingQuantiles, dummy_inputs
 from models.registry import build_module
+
+# rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
+pytestmark = pytest.mark.numerics
 
 torch.set_num_threads(1)
 
@@ -72,4 +76,9 @@ def test_tft_static_split_equals_full_forward():
     with torch.no_grad():
         ctx = module.static_contexts(x[2], x[3])
         assert ctx.shape == (3, 4, PRESETS["tft"]["tiny"].hidden_size)
-        assert torch.allclose(module.temporal(x[0], x[1], ctx), module(*x))
+        split = module.temporal(x[0], x[1], ctx).numpy()
+        full = module(*x).numpy()
+    # the same operations, twice: each evaluation within LAMBDA sigma of the float64 function
+    # (MKL may round a product differently with the operands' memory alignment)
+    _, sigma = float64_and_sigma(module, *x, params=False)
+    assert_float32_close(split, full, sigma, "static split", implementations=2)

@@ -20,6 +20,9 @@ from models.layers import ModelDims, dummy_inputs
 from models.registry import build_module
 from models.tft.engine import TFTEngine
 
+# rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
+pytestmark = pytest.mark.numerics
+
 torch.set_num_threads(1)
 CONFIGS = [
     # (k, h, n_past_real, cardinalities, n_static_real): the shipped layout first

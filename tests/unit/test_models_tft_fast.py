@@ -3,9 +3,14 @@
 ``data/tft_reference.npz`` holds six windows and the eager outputs of the shipped defaults and
 of a seed-0 state-160 TFT, recorded with the module code before the inference rewrite (commit
 d717e27): the reparametrised module (contexts projected once per episode, variables-first
-grouped GRNs, folded attention maps) must reproduce them within 1e-5, eager and optimised.
+grouped GRNs, folded attention maps) must reproduce them, eager and optimised.
 The shipped cte model's windows and outputs were re-recorded when it was replaced (stop 9:
 h = 5, k = 10, oriented inputs), with its eager outputs from the code of that commit.
+
+Tolerances: the recorded outputs are one float32 evaluation (on the machine that recorded
+them), ours another; each lies within LAMBDA * sigma of the float64 function (sigma: the float32
+rounding scale of this computation at these inputs, tests/unit/f32_bound.py), so they differ by
+at most 2 LAMBDA sigma. The same bound holds between any two of our own paths.
 """
 
 from pathlib import Path
@@ -13,6 +18,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import torch
+from f32_bound import assert_float32_close, float64_and_sigma, forecaster_float64_and_sigma
 
 import models
 from models.api import QUANTILES, FeatureSchema, ForecastSpec, Window, WindowBatch
@@ -23,9 +29,11 @@ from models.runtime import TorchForecaster
 from models.tft.engine import TFTEngine
 from models.windowing import Normalizer
 
+# rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
+pytestmark = pytest.mark.numerics
+
 torch.set_num_threads(1)
 REF = np.load(Path(__file__).parent / "data" / "tft_reference.npz")
-TOL = 1e-5
 
 
 _FIELDS = ("y_past", "past_real", "static_cat", "static_real")
@@ -48,12 +56,18 @@ def _windows(model: str = ""):
 @pytest.mark.parametrize("target", ["cte", "he"])
 def test_shipped_default_reproduces_its_recorded_outputs_eager_and_optimised(target):
     fc = models.load_default(target)
-    want = REF[f"default_{target}"]
-    batch = _batch(f"default_{target}")
-    np.testing.assert_allclose(fc.eager_predict_batch(batch), want, atol=TOL, rtol=0)
-    np.testing.assert_allclose(fc.predict_batch(batch), want, atol=TOL, rtol=0)
-    for i, w in enumerate(_windows(f"default_{target}")):  # single-window path, static cache
-        np.testing.assert_allclose(fc.predict(w), want[i], atol=TOL, rtol=0)
+    n = 3  # of the six windows: sigma costs ~1 s a window
+    want = REF[f"default_{target}"][:n]
+    batch = WindowBatch(*(x[:n] for x in _batch(f"default_{target}")))
+    _, sigma = forecaster_float64_and_sigma(fc.module, fc.normalizer, batch)
+
+    def close(got, what, rows=slice(None)):
+        assert_float32_close(got, want[rows], sigma[rows], what, implementations=2)
+
+    close(fc.eager_predict_batch(batch), "eager")
+    close(fc.predict_batch(batch), "optimised")
+    for i, w in enumerate(_windows(f"default_{target}")[:n]):  # single window, static cache
+        close(fc.predict(w), f"window {i}", i)
 
 
 def _paper_module():
@@ -63,25 +77,35 @@ def _paper_module():
     return build_module("tft", dims_for(spec), params).eval(), spec, params
 
 
+def _ref_args(n: int = 6):
+    return [torch.from_numpy(REF[k][:n]) for k in _FIELDS]
+
+
 def test_state160_module_reproduces_recorded_outputs():
     module, _, _ = _paper_module()
-    args = [torch.from_numpy(REF[k]) for k in ("y_past", "past_real", "static_cat", "static_real")]
+    args = _ref_args(2)  # two of the six windows: sigma at state 160 costs ~1 s a window
+    _, sigma = float64_and_sigma(module, *args, params=False)
     with torch.inference_mode():
         got = module(*args).numpy()
-    np.testing.assert_allclose(got, REF["paper_seed0_raw"], atol=TOL, rtol=0)
+    want = REF["paper_seed0_raw"][:2]
+    assert_float32_close(got, want, sigma, "eager vs recorded", implementations=2)
 
 
 def test_state160_optimised_equals_eager_with_and_without_static_cache():
     module, spec, params = _paper_module()
     identity = Normalizer(0.0, 1.0, (0.0, 0.0), (1.0, 1.0), (0.0, 0.0), (1.0, 1.0))
     fc = TorchForecaster(module, spec, identity, params=params)
-    eager = fc.eager_predict_batch(_batch())
-    np.testing.assert_allclose(eager, REF["paper_seed0_raw"], atol=TOL, rtol=0)
-    np.testing.assert_allclose(fc.predict_batch(_batch()), eager, atol=TOL, rtol=0)
-    for i, w in enumerate(_windows()):
-        np.testing.assert_allclose(fc.predict(w), eager[i], atol=TOL, rtol=0)  # cached
+    batch = WindowBatch(*(REF[k][:2] for k in _FIELDS))
+    _, sigma = float64_and_sigma(module, *_ref_args(2), params=False)
+    eager = fc.eager_predict_batch(batch)
+    assert_float32_close(eager, REF["paper_seed0_raw"][:2], sigma, "eager", implementations=2)
+    assert_float32_close(fc.predict_batch(batch), eager, sigma, "batch", implementations=2)
+    for i, w in enumerate(_windows()[:2]):
+        got = fc.predict(w)  # cached
+        assert_float32_close(got, eager[i], sigma[i], "cached", implementations=2)
         fc.clear_cache()
-        np.testing.assert_allclose(fc.predict(w), eager[i], atol=TOL, rtol=0)  # recomputed
+        got = fc.predict(w)  # recomputed
+        assert_float32_close(got, eager[i], sigma[i], "recomputed", implementations=2)
 
 
 def test_folded_static_selection_equals_the_plain_variable_selection_for_every_category():
@@ -95,5 +119,11 @@ def test_folded_static_selection_equals_the_plain_variable_selection_for_every_c
     folded = torch.from_numpy(TFTEngine(module).static_contexts(grid.numpy(), reals.numpy()))
     with torch.inference_mode():
         plain = module.static_contexts(grid, reals)
-    assert torch.allclose(folded, plain, atol=TOL, rtol=0)
+    # sigma of 4 of the 160 state components of each context (all would take minutes)
+    some = (slice(None), slice(None), slice(0, 160, 40))
+    _, sigma = float64_and_sigma(
+        module, grid, reals, method="static_contexts", params=False, select=lambda c: c[some]
+    )
+    got, want = folded.numpy()[some], plain.numpy()[some]
+    assert_float32_close(got, want, sigma, "folded", implementations=2)
     assert not torch.equal(folded[0], folded[-1])  # the categories do reach the contexts

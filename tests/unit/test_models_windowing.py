@@ -4,11 +4,15 @@ import dataclasses
 
 import numpy as np
 import pytest
+from rounding import U32, U64
 
 from models.api import FeatureSchema, toward_edge
 from models.errors import ModelError
 from models.synthetic import make_dataset
 from models.windowing import Normalizer, Part, fingerprint, make_windows, split_bounds
+
+# rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
+pytestmark = pytest.mark.numerics
 
 
 def test_split_bounds_are_70_10_20():
@@ -40,13 +44,21 @@ def test_windows_respect_their_part_and_never_look_ahead():
     assert te.past_real.shape == (len(te), k, 2)
 
 
+def _mean_tol(v: np.ndarray) -> float:
+    """Two float64 means of the same n values, summed in different orders: each within
+    n u64 * mean|v| of the exact mean (and a std, from the sum of squares, within the same
+    relative amount of its own size: std >= |deviation| sums bound it alike)."""
+    return len(v) * U64 * float(np.mean(np.abs(v))) + U64
+
+
 def test_normalizer_uses_train_part_only():
     ds = make_dataset(2, 40, seed=2)
     schema = FeatureSchema.for_target("he")
     norm = Normalizer.fit(ds, schema)
     a, _ = split_bounds(40)
     y = np.concatenate([ds.episode(i)["y_he_deg"][:a] for i in range(2)]).astype(np.float64)
-    assert np.isclose(norm.y_mean, y.mean()) and np.isclose(norm.y_std, y.std())
+    assert abs(norm.y_mean - y.mean()) <= _mean_tol(y)
+    assert abs(norm.y_std - y.std()) <= _mean_tol(y - y.mean())
     assert Normalizer.from_dict(norm.to_dict()) == norm
 
 
@@ -77,16 +89,18 @@ def test_derived_input_is_computed_from_the_fused_columns():
     ep0 = ds.episode(0)
     t = int(te.origin[0])
     want = ep0["he_act_deg"] * np.sign(ep0["cte_act_m"])
-    assert np.allclose(te.past_real[0, :, 1], want[t - 8 : t + 1])
+    # a float32 column times a sign, stored as float32: at most one rounding, u32 relative
+    assert np.allclose(te.past_real[0, :, 1], want[t - 8 : t + 1], rtol=U32, atol=0)
     assert np.array_equal(te.past_real[0, :, 0], ep0["cte_est_m"][t - 8 : t + 1])
     est_out = ep0["cte_est_m"] * np.sign(ep0["cte_act_m"])
-    assert np.allclose(te.past_real[0, :, 2], est_out[t - 8 : t + 1])
+    assert np.allclose(te.past_real[0, :, 2], est_out[t - 8 : t + 1], rtol=U32, atol=0)
     norm = Normalizer.fit(ds, schema)
     a, _ = split_bounds(50)
     tr = np.concatenate(
         [(ds.episode(i)["he_act_deg"] * np.sign(ds.episode(i)["cte_act_m"]))[:a] for i in range(3)]
     )
-    assert np.isclose(norm.past_mean[1], tr.astype(np.float64).mean())
+    tr = tr.astype(np.float64)
+    assert abs(norm.past_mean[1] - tr.mean()) <= _mean_tol(tr)
 
 
 def test_unknown_input_names_the_missing_column():

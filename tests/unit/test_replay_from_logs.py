@@ -8,12 +8,20 @@ import sys
 
 import numpy as np
 import pytest
+from rounding import U32
 
 from companion.config import default_config
 from models.dataset import COLUMNS, load_dataset, save_dataset
 from replay.errors import ReplayError
 from replay.from_logs import dataset_from_logs
 from replay.synth import NOMINAL, VIOLATING, synth_packets, write_tlog
+
+
+def _metric_of(y: np.ndarray, x: np.ndarray) -> bool:
+    """y = |x| - 5, both stored float32 from float64: x and y each rounded once (u32 |x|,
+    u32 |y|), and the check's own float32 subtraction once more (u32 |y|)."""
+    err = np.abs(y.astype(np.float64) - (np.abs(x.astype(np.float64)) - 5.0))
+    return bool(np.all(err <= U32 * (np.abs(x) + 2 * np.abs(y))))
 
 
 @pytest.fixture(scope="module")
@@ -60,8 +68,8 @@ def test_static_covariates_come_from_the_episode_tracker(logs):
 def test_metrics_follow_the_fused_state_and_thresholds(logs):
     ds = dataset_from_logs([str(logs[0])], default_config())
     c = ds.columns
-    np.testing.assert_allclose(c["y_cte_m"], np.abs(c["cte_act_m"]) - 5.0, atol=1e-5)
-    np.testing.assert_allclose(c["y_he_deg"], np.abs(c["he_act_deg"]) - 5.0, atol=1e-5)
+    for y, x in (("y_cte_m", "cte_act_m"), ("y_he_deg", "he_act_deg")):
+        assert _metric_of(c[y], c[x]), y
     assert np.all(np.abs(c["cte_act_m"]) < 15) and np.all(c["speed_mps"] > 1.0)
 
 

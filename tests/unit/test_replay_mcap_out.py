@@ -94,7 +94,8 @@ def test_forecast_quantiles_are_keyed_for_plotting(out):
     fcs = [json.loads(m.data) for _, c, m in msgs if c.topic == "/monitor/cte/forecast"]
     assert fcs
     first = next(f for c in run.cycles for f in c.forecasts if f.requirement is Requirement.CTE)
-    assert fcs[0]["quantiles"][quantile_key(0.995)] == pytest.approx(list(first.quantiles[:, -1]))
+    # float32 -> Python float -> JSON -> float is exact (repr round-trips every double)
+    assert fcs[0]["quantiles"][quantile_key(0.995)] == [float(v) for v in first.quantiles[:, -1]]
     assert quantile_key(0.995) == "q0_995"
 
 
