@@ -2,6 +2,7 @@
 on one thread.
 
     python -m bench.cycle --json [--episodes 3] [--live-seconds 20] [--test-forecaster]
+    python -m bench.cycle --json --against REV [--rounds 2]   # side by side with commit REV
 
 Inputs are what the emulator sends for simulated taxi runs (sim world + the emulator's telemetry
 builder at its rates: GLOBAL_POSITION_INT and ATTITUDE 10 Hz, VFR_HUD 4 Hz, GPS_RAW_INT 5 Hz,
@@ -23,16 +24,29 @@ cycles; their per-sample cost is reported apart (``telemetry_sample_us_*``) and 
   monitor path (MAVLink bytes -> Decoder -> core), i.e. the share of one core at real time.
 - ``cpu_share_live``: the measured CPU share of that live process running in real time for
   ``--live-seconds`` (the product's own number, sockets and idle polling included).
+- ``startup_s``: wall time from starting ``companion --conn udpout:...`` (the shipped models,
+  default config) to the first HEARTBEAT it sends, median of ``--startup-runs``: imports,
+  config, loading and checking both models, opening the link.
+- ``imports_torch``: whether that live process has torch loaded (read from its memory maps).
+
+``--against REV``: the same measurements for commit REV (a temporary git worktree) and for
+this checkout, alternating round by round (``--rounds``), each side's in-process numbers from
+its own ``bench.cycle``, the live process of each measured here alike; prints both, the
+medians per side and the ratios this / REV.
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import subprocess
 import sys
 import time
+from pathlib import Path
+
+HERE = Path(__file__).resolve().parents[1]
 
 
 def _episode_bytes(seed: int, cfg):
@@ -71,14 +85,89 @@ def _episode_bytes(seed: int, cfg):
     return steps, w.t_s
 
 
-def _live_cpu_share(seconds: float, test_forecaster: bool, config: str | None):
-    """(CPU share, (RSS MB, USS MB)) of a real `companion --conn` process beside a real-time
-    emulator, measured over ``seconds`` after a start-up pause."""
+def _free_port() -> int:
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def _autopilot_heartbeat() -> bytes:
+    from mavlink_io import messages as m
+    from mavlink_io.profiles import profile_info
+    from mavlink_io.wire import Encoder
+
+    info = profile_info(default_profile())
+    return Encoder(1, 1).encode(m.Heartbeat(info.mav_type, info.autopilot, 129, 0, 4))
+
+
+def default_profile():
+    from companion.config import default_config
+
+    return default_config().action.profile
+
+
+def _startup_s(root: Path | None = None, timeout: float = 60.0) -> float:
+    """Seconds from starting `companion --conn udpin:127.0.0.1:PORT` (the code of ``root``,
+    else this checkout; the shipped models, the default config) to the first HEARTBEAT it
+    sends. This process plays the autopilot: its heartbeat every 20 ms from the start (the
+    monitor announces itself once it has heard one)."""
+    import socket
+
+    from bench.against import tree_env
+
+    root = root or HERE
+    hb = _autopilot_heartbeat()
+    port = _free_port()
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as sock:
+        sock.bind(("127.0.0.1", 0))
+        sock.settimeout(0.02)
+        cmd = [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}"]
+        cmd += ["--quiet", "--max-seconds", "30"]
+        t0 = time.perf_counter()
+        p = subprocess.Popen(
+            cmd, cwd=root, env=tree_env(root), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE
+        )
+        try:
+            while time.perf_counter() - t0 < timeout:
+                with contextlib.suppress(OSError):  # nothing bound there yet
+                    sock.sendto(hb, ("127.0.0.1", port))
+                try:
+                    data = sock.recv(4096)
+                except (TimeoutError, ConnectionRefusedError):
+                    if p.poll() is not None:
+                        raise RuntimeError(f"monitor exited: {p.stderr.read()[-500:]}") from None
+                    continue
+                # MAVLink 2 frame: 0xFD, len, incompat, compat, seq, sysid, compid, msgid (3 B)
+                if (
+                    len(data) >= 10
+                    and data[0] == 0xFD
+                    and int.from_bytes(data[7:10], "little") == 0
+                ):
+                    return time.perf_counter() - t0
+            raise RuntimeError("no heartbeat from the monitor")
+        finally:
+            p.terminate()
+            try:
+                p.wait(timeout=10)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                p.wait()
+
+
+def _live_cpu_share(
+    seconds: float, test_forecaster: bool, config: str | None, root: Path | None = None
+):
+    """(CPU share, (RSS MB, USS MB), torch loaded) of a real `companion --conn` process (the
+    code of ``root``, else this checkout) beside a real-time emulator, measured over
+    ``seconds`` after a start-up pause."""
     import psutil
 
-    from harness.demo import free_udp_port
+    from bench.against import tree_env
 
-    port = free_udp_port()
+    root = root or HERE
+    port = _free_port()
     mon_cmd = [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}"]
     mon_cmd += ["--quiet", "--max-seconds", str(seconds + 60)]
     if config:
@@ -87,9 +176,9 @@ def _live_cpu_share(seconds: float, test_forecaster: bool, config: str | None):
         mon_cmd.append("--test-forecaster")
     emu_cmd = [sys.executable, "-m", "sim.emulator", "--conn", f"udpout:127.0.0.1:{port}"]
     emu_cmd += ["--seed", "5", "--duration", str(seconds + 60), "--profile", "ardupilot-rover"]
-    env = {**os.environ, "MAVLINK20": "1", "OMP_NUM_THREADS": "1"}
+    env = tree_env(root)
     mon = subprocess.Popen(
-        mon_cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env
+        mon_cmd, stdout=subprocess.PIPE, stderr=subprocess.DEVNULL, text=True, env=env, cwd=root
     )
     emu = None
     try:
@@ -99,7 +188,7 @@ def _live_cpu_share(seconds: float, test_forecaster: bool, config: str | None):
         while time.monotonic() < end and "START: listening" not in mon.stdout.readline():
             pass
         emu = subprocess.Popen(
-            emu_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env
+            emu_cmd, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, env=env, cwd=root
         )
         while time.monotonic() < end and "Taxi run 0 started" not in mon.stdout.readline():
             pass
@@ -111,6 +200,7 @@ def _live_cpu_share(seconds: float, test_forecaster: bool, config: str | None):
         c1 = sum(proc.cpu_times()[:2])
         share = (c1 - c0) / (time.monotonic() - t0)
         rss = proc.memory_info().rss / 2**20, proc.memory_full_info().uss / 2**20
+        torch_loaded = any("libtorch" in m.path for m in proc.memory_maps())
     finally:
         for p in (mon, emu):
             if p is None:
@@ -121,7 +211,78 @@ def _live_cpu_share(seconds: float, test_forecaster: bool, config: str | None):
             except subprocess.TimeoutExpired:
                 p.kill()
                 p.wait()
-    return share, rss
+    return share, rss, torch_loaded
+
+
+def _live_numbers(args, root: Path | None = None) -> dict:
+    """The live process's numbers (RSS, USS, CPU share, start-up) for one tree."""
+    out = {}
+    share, rss, torch_loaded = _live_cpu_share(
+        args.live_seconds, args.test_forecaster, args.config, root
+    )
+    out["cpu_share_live"] = round(share, 4)
+    out["rss_mb"], out["uss_mb"] = round(rss[0], 1), round(rss[1], 1)
+    out["imports_torch"] = torch_loaded
+    runs = sorted(_startup_s(root) for _ in range(args.startup_runs))
+    out["startup_s"] = round(runs[len(runs) // 2], 3)
+    out["startup_s_runs"] = [round(x, 3) for x in runs]
+    return out
+
+
+def _goals(out: dict) -> dict:
+    return {
+        "p99_le_2ms": out.get("p99_ms") is not None and out["p99_ms"] <= 2.0,
+        "rss_le_120mib": out["rss_mb"] <= 120,
+        "startup_le_1s": out.get("startup_s") is not None and out["startup_s"] <= 1.0,
+        "cpu_share_le_10pct": out["cpu_share_10hz"] <= 0.10,
+    }
+
+
+KEYS = ("p50_ms", "p99_ms", "cpu_p50_ms", "cpu_p99_ms", "cpu_share_10hz", "rss_mb", "uss_mb")
+KEYS += ("cpu_share_live", "startup_s")
+
+
+def _against(args) -> int:
+    """This checkout and commit ``args.against`` side by side, alternating rounds."""
+    from bench.against import median_of, revision, run_json, worktree
+
+    inner = ["--json", "--live-seconds", "0", "--episodes", str(args.episodes)]
+    if args.test_forecaster:
+        inner.append("--test-forecaster")
+    sides: dict[str, list[dict]] = {"this": [], "against": []}
+    with worktree(args.against) as other:
+        roots = {"this": HERE, "against": other}
+        for _ in range(args.rounds):
+            for name in ("against", "this"):
+                res = run_json(roots[name], "bench.cycle", inner)
+                res.update(_live_numbers(args, roots[name]))
+                sides[name].append(res)
+        rev = revision(other)
+    med = {
+        name: {k: median_of(runs, k) for k in KEYS} | {"imports_torch": runs[-1]["imports_torch"]}
+        for name, runs in sides.items()
+    }
+    ratios = {
+        k: round(med["this"][k] / med["against"][k], 3)
+        for k in KEYS
+        if med["this"][k] is not None and med["against"][k]
+    }
+    goals = _goals(med["this"])
+    # p99 no worse: wall time, or thread CPU time (robust to the other users of the machine)
+    goals["p99_no_worse"] = min(ratios.get("p99_ms", 9.9), ratios.get("cpu_p99_ms", 9.9)) <= 1.0
+    out = {
+        "bench": "cycle",
+        "against": {"rev": args.against, "commit": rev},
+        "this": {"commit": revision(HERE)},
+        "rounds": args.rounds,
+        "median": med,
+        "ratios_this_over_against": ratios,
+        "goals_this": goals,
+        "runs": sides,
+        "load_average_1m": os.getloadavg()[0],
+    }
+    print(json.dumps(out))
+    return 0
 
 
 def main(argv=None) -> int:
@@ -136,13 +297,18 @@ def main(argv=None) -> int:
     )
     p.add_argument("--test-forecaster", action="store_true", help="analytic test model")
     p.add_argument("--config", default=None, help="monitor.yaml (default: built-in defaults)")
+    p.add_argument("--startup-runs", type=int, default=3, help="start-ups timed (median)")
+    p.add_argument("--against", metavar="REV", help="also measure commit REV, side by side")
+    p.add_argument("--rounds", type=int, default=2, help="with --against: alternating rounds")
     args = p.parse_args(argv)
     os.environ.setdefault("MAVLINK20", "1")
+    if args.against:
+        return _against(args)
 
     import psutil
-    import torch
+    from threadpoolctl import threadpool_info
 
-    from models.runtime import set_threads
+    from models.threads import set_threads
 
     set_threads(1)
     from companion.app import load_forecasters
@@ -194,7 +360,7 @@ def main(argv=None) -> int:
         "bench": "cycle",
         "models": names,
         "shipped_models": not args.test_forecaster,
-        "threads": torch.get_num_threads(),
+        "threads": max((i["num_threads"] for i in threadpool_info()), default=1),
         "cycles": n,
         "p50_ms": round(cycle_ms[n // 2], 3) if n else None,
         "p99_ms": round(cycle_ms[min(n - 1, int(0.99 * n))], 3) if n else None,
@@ -213,16 +379,10 @@ def main(argv=None) -> int:
         "goals": {},
     }
     if args.live_seconds > 0:
-        share, rss = _live_cpu_share(args.live_seconds, args.test_forecaster, args.config)
-        out["cpu_share_live"] = round(share, 4)
-        out["rss_mb"], out["uss_mb"] = round(rss[0], 1), round(rss[1], 1)
+        out.update(_live_numbers(args))
     else:
         out["rss_mb"], out["uss_mb"] = out["rss_mb_bench_process"], out["uss_mb_bench_process"]
-    out["goals"] = {
-        "p99_le_2ms": out["p99_ms"] is not None and out["p99_ms"] <= 2.0,
-        "rss_le_300mb": out["rss_mb"] <= 300,
-        "cpu_share_le_10pct": out["cpu_share_10hz"] <= 0.10,
-    }
+    out["goals"] = _goals(out)
     print(json.dumps(out))
     return 0
 

@@ -39,7 +39,7 @@ K, H = 9, 3
 def _one_thread() -> None:
     import torch
 
-    from models.runtime import set_threads
+    from models.threads import set_threads
 
     set_threads(1)
     with contextlib.suppress(RuntimeError):

@@ -268,7 +268,7 @@ def main(argv=None) -> int:
 
     from tqdm import tqdm
 
-    from models.runtime import set_threads
+    from models.threads import set_threads
 
     set_threads(1)
     from bench.closed_loop import bench_setup, scenarios_for

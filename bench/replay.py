@@ -1,6 +1,7 @@
 """Replay speed: a 200 s log with 10 Hz telemetry through the monitor core, both requirements.
 
     python -m bench.replay --json
+    python -m bench.replay --json --against REV [--rounds 2]   # side by side with commit REV
 
 Prints one JSON object: ``wall_s`` (replay of the file: parse + decode + core + forecasts,
 best of ``--repeat``; model loading is excluded and reported as ``model_load_s``), ``realtime_factor`` (log seconds per wall second), the same on CPU time
@@ -17,6 +18,7 @@ import json
 import math
 import os
 import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -42,6 +44,41 @@ def _forecasters(model_args):
     return fc, src
 
 
+KEYS = ("wall_s", "realtime_factor", "cpu_s", "realtime_factor_cpu", "model_load_s")
+
+
+def _against(args) -> int:
+    """This checkout's bench.replay and commit ``args.against``'s, alternating rounds (each
+    tree's own benchmark on its own code; the same log and the shipped models)."""
+    from bench.against import median_of, revision, run_json, worktree
+
+    inner = ["--json", "--repeat", str(args.repeat), "--duration", str(args.duration)]
+    inner += ["--telemetry-hz", str(args.telemetry_hz)]
+    sides: dict[str, list[dict]] = {"this": [], "against": []}
+    with worktree(args.against) as other:
+        roots = {"this": Path(__file__).resolve().parents[1], "against": other}
+        for _ in range(args.rounds):
+            for name in ("against", "this"):
+                sides[name].append(run_json(roots[name], "bench.replay", inner))
+        rev = revision(other)
+    med = {name: {k: median_of(runs, k) for k in KEYS} for name, runs in sides.items()}
+    ratios = {k: round(med["this"][k] / med["against"][k], 3) for k in KEYS if med["against"][k]}
+    out = {
+        "bench": "replay",
+        "against": {"rev": args.against, "commit": rev},
+        "this": {"commit": revision(roots["this"])},
+        "rounds": args.rounds,
+        "median": med,
+        "ratios_this_over_against": ratios,
+        "replay_speed_no_worse": ratios["realtime_factor_cpu"] >= 1.0
+        or ratios["realtime_factor"] >= 1.0,
+        "runs": sides,
+        "load_average_1m": os.getloadavg()[0],
+    }
+    print(json.dumps(out))
+    return 0
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(prog="python -m bench.replay")
     ap.add_argument("--json", action="store_true", help="print one JSON object")
@@ -51,11 +88,15 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--model", action="append", help="model artifacts instead of the shipped defaults"
     )
+    ap.add_argument("--against", metavar="REV", help="also run commit REV's, side by side")
+    ap.add_argument("--rounds", type=int, default=2, help="with --against: alternating rounds")
     args = ap.parse_args(argv)
+    if args.against:
+        return _against(args)
 
-    import torch
+    from threadpoolctl import threadpool_info
 
-    from models.runtime import set_threads
+    from models.threads import set_threads
 
     set_threads(1)
     from companion.config import default_config
@@ -146,7 +187,8 @@ def main(argv=None) -> int:
         "model_sources": sources,
         "models_are_defaults": all(v == "shipped default" for v in sources.values()),
         "repeat": args.repeat,
-        "torch_threads": torch.get_num_threads(),
+        "blas_threads": max((i["num_threads"] for i in threadpool_info()), default=1),
+        "imports_torch": "torch" in sys.modules,
         "cpu": platform.processor() or platform.machine(),
         "cpu_count": os.cpu_count(),
     }

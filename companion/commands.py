@@ -142,7 +142,7 @@ def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
 
     cfg = load_config_arg(args.live_config)
     if not args.live_test_forecaster:
-        from models.runtime import set_threads
+        from models.threads import set_threads
 
         set_threads(args.live_threads)
     forecasters, names = load_forecasters(cfg, args.live_test_forecaster)

@@ -43,7 +43,7 @@ def _demo(args: argparse.Namespace) -> int:
 
     cfg = load_config_arg(args.config)
     if not args.test_forecaster:
-        from models.runtime import set_threads
+        from models.threads import set_threads
 
         # One thread: torch's default (all cores) oversubscribes a shared CPU, and a forecast
         # that takes longer than dt / speed-up breaks the monitor's windows.

@@ -12,13 +12,16 @@ from __future__ import annotations
 import io
 import os
 
-# Must precede the first pymavlink import anywhere in the process (MAVLINK.md).
+DIALECT = "ardupilotmega"
+# Must precede the first pymavlink import anywhere in the process (MAVLINK.md). mavutil loads
+# the dialect MAVLINK_DIALECT names when it is imported, by default "all" (every dialect,
+# ~0.3 s and ~10 MB more at start-up); ours is ardupilotmega.
 os.environ["MAVLINK20"] = "1"
+os.environ.setdefault("MAVLINK_DIALECT", DIALECT)
 
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402
 
-DIALECT = "ardupilotmega"
 mavutil.set_dialect(DIALECT)
 
 # Messages with these ids are pymavlink's own markers, not wire messages.

@@ -1,34 +1,51 @@
-"""Model artifacts: one file per model holding weights and metadata.
+"""Model artifacts: one file per model holding weights and metadata, readable without torch.
 
-Format (``FORMAT_VERSION``): a ``torch.save`` dict ``{"format", "format_version", "meta",
-"state_dict"}`` read back with ``weights_only=True`` (no pickled code). ``meta`` holds the model
-kind, hyper-parameters, quantiles, h, cm, dt, feature schema, normalisation statistics, the
-training-data fingerprint, the training config, the package version and a SHA-256 of the weights
-(so a flipped byte is caught even where the container does not check it).
+Format ``companion-forecaster`` version 2 (``FORMAT_VERSION``): a NumPy ``.npz`` archive (an
+uncompressed ZIP of ``.npy`` arrays, read with ``allow_pickle=False``: no code in the file):
 
-Every failure to load is an ``ArtifactError`` with one line saying what was expected and found.
+- ``__companion__``: uint8, the UTF-8 JSON header ``{"format": "companion-forecaster",
+  "format_version": 2, "meta": {...}}``;
+- ``w/<name>``: one array per weight or buffer of the model's state dict, under its torch name
+  (float32 weights, int64 buffers such as category offsets).
+
+``meta`` holds the model kind, target, horizon, context multiplier, dt, quantiles, feature
+schema, normalisation statistics, hyper-parameters (``params``), the training-data
+fingerprint and config, the package version and ``weights_sha256``: SHA-256 over the weight
+names and bytes in name order (the ZIP's CRC catches a flipped byte too; the digest also
+catches a weight renamed or swapped). Version 1 was a ``torch.save`` pickle of the same
+metadata and state dict; ``companion model convert OLD.pt NEW.npz`` (needs torch) rewrites one
+as version 2 with the same weights and digest.
+
+``load`` returns a :class:`models.inference.NumpyForecaster` (no torch); ``load_torch`` a
+``models.runtime.TorchForecaster`` around the torch module (training, tests). Every failure to
+load is an ``ArtifactError`` with one line saying what was expected and found.
 """
 
 from __future__ import annotations
 
 import hashlib
 import io
+import json
+import zipfile
+from collections.abc import Mapping
 from dataclasses import asdict
 from pathlib import Path
 
-import torch
+import numpy as np
 
 from models.api import FeatureSchema, ForecastSpec
 from models.config import ModelParams
 from models.errors import ArtifactError
-from models.layers import ModelDims
-from models.registry import build_module
+from models.inference import dims_for  # noqa: F401 - re-exported: artifact.dims_for(spec)
 from models.windowing import Normalizer
 
 FORMAT = "companion-forecaster"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+HEADER = "__companion__"
+WEIGHTS = "w/"
 DEFAULTS_DIR = Path(__file__).resolve().parent / "defaults"
-DEFAULT_FILES = {"cte": "tft_cte.pt", "he": "tft_he.pt"}
+DEFAULT_FILES = {"cte": "tft_cte.npz", "he": "tft_he.npz"}
+SUFFIX = ".npz"
 
 
 def _package_version() -> str:
@@ -40,34 +57,18 @@ def _package_version() -> str:
         return "unknown"
 
 
-def weights_digest(state_dict: dict[str, torch.Tensor]) -> str:
-    """SHA-256 over parameter names and bytes, in name order."""
+def weights_digest(state: Mapping[str, np.ndarray]) -> str:
+    """SHA-256 over parameter names and bytes, in name order (equal for a torch state dict's
+    tensors and their NumPy arrays: the same bytes)."""
     digest = hashlib.sha256()
-    for name in sorted(state_dict):
+    for name in sorted(state):
         digest.update(name.encode())
-        digest.update(state_dict[name].detach().cpu().contiguous().numpy().tobytes())
+        digest.update(np.ascontiguousarray(state[name]).tobytes())
     return digest.hexdigest()
 
 
-def dims_for(spec: ForecastSpec) -> ModelDims:
-    s = spec.schema
-    return ModelDims(
-        spec.context_length,
-        spec.horizon,
-        tuple(spec.quantiles),
-        len(s.past_real),
-        tuple(s.static_cat_cardinality),
-        len(s.static_real),
-    )
-
-
-def save(forecaster, path: str | Path, extra: dict | None = None) -> Path:
-    """Write ``forecaster`` (a ``TorchForecaster``) to ``path``; returns the path.
-
-    ``extra`` is merged into the metadata (e.g. training time, dataset seed).
-    """
+def _meta_for(forecaster, state: Mapping[str, np.ndarray], extra: dict | None) -> dict:
     spec: ForecastSpec = forecaster.spec
-    state = {k: v.detach().cpu().clone() for k, v in forecaster.module.state_dict().items()}
     meta = dict(forecaster.meta)
     meta.update(extra or {})
     meta.update(
@@ -85,13 +86,33 @@ def save(forecaster, path: str | Path, extra: dict | None = None) -> Path:
             "weights_sha256": weights_digest(state),
         }
     )
-    blob = {"format": FORMAT, "format_version": FORMAT_VERSION, "meta": meta, "state_dict": state}
+    return meta
+
+
+def write(path: str | Path, meta: dict, state: Mapping[str, np.ndarray]) -> Path:
+    """Write a version-2 artifact (atomically: a temporary file, then renamed)."""
+    header = {"format": FORMAT, "format_version": FORMAT_VERSION, "meta": meta}
+    arrays = {HEADER: np.frombuffer(json.dumps(header).encode(), np.uint8)}
+    for name, value in state.items():
+        arrays[WEIGHTS + name] = np.ascontiguousarray(value)
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(path.name + ".tmp")
-    torch.save(blob, tmp)
+    with open(tmp, "wb") as f:
+        np.savez(f, **arrays)
     tmp.replace(path)
     return path
+
+
+def save(forecaster, path: str | Path, extra: dict | None = None) -> Path:
+    """Write ``forecaster`` (a TorchForecaster or NumpyForecaster: anything with ``spec``,
+    ``normalizer``, ``params``, ``meta`` and ``state``, the weights as NumPy arrays by
+    state-dict name) to ``path`` (by convention ``.npz``); returns the path.
+
+    ``extra`` is merged into the metadata (e.g. training time, dataset seed, calibration).
+    """
+    state = {k: np.ascontiguousarray(v) for k, v in forecaster.state.items()}
+    return write(path, _meta_for(forecaster, state, extra), state)
 
 
 def resolve(path: str | Path) -> Path:
@@ -105,6 +126,57 @@ def resolve(path: str | Path) -> Path:
     return Path(path)
 
 
+def _first_line(exc: BaseException) -> str:
+    return (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
+
+
+def read(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
+    """(meta, state) of a version-2 artifact, digest checked; ArtifactError otherwise."""
+    p = resolve(path)
+    if not p.is_file():
+        raise ArtifactError(f"model file not found: {p}")
+    raw = p.read_bytes()
+    try:
+        names = zipfile.ZipFile(io.BytesIO(raw)).namelist()
+    except (zipfile.BadZipFile, OSError, ValueError) as exc:
+        raise ArtifactError(
+            f"{p}: not a readable model file (corrupt or truncated: {_first_line(exc)})"
+        ) from None
+    if HEADER + ".npy" not in names:
+        if any(n.endswith("data.pkl") for n in names):
+            raise ArtifactError(
+                f"{p}: a torch model file (format version 1); this program reads version "
+                f"{FORMAT_VERSION}: convert it with `companion model convert {p} NEW.npz`"
+            )
+        raise ArtifactError(f"{p}: not a companion model file (expected format {FORMAT!r})")
+    try:
+        with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
+            header = json.loads(bytes(npz[HEADER]).decode())
+            state = {k[len(WEIGHTS) :]: npz[k] for k in npz.files if k.startswith(WEIGHTS)}
+    except (ValueError, OSError, zipfile.BadZipFile, UnicodeDecodeError, KeyError) as exc:
+        raise ArtifactError(
+            f"{p}: not a readable model file (corrupt or truncated: {_first_line(exc)})"
+        ) from None
+    if not isinstance(header, dict) or header.get("format") != FORMAT:
+        raise ArtifactError(f"{p}: not a companion model file (expected format {FORMAT!r})")
+    version = header.get("format_version")
+    if version != FORMAT_VERSION:
+        raise ArtifactError(
+            f"{p}: model file format version {version!r}, this program reads version {FORMAT_VERSION}"
+        )
+    meta = header.get("meta")
+    if not isinstance(meta, dict) or "weights_sha256" not in meta:
+        raise ArtifactError(f"{p}: model metadata incomplete or invalid (no weights_sha256)")
+    if weights_digest(state) != meta["weights_sha256"]:
+        raise ArtifactError(f"{p}: weights checksum mismatch (file corrupt)")
+    return meta, state
+
+
+def read_meta(path: str | Path) -> dict:
+    """The metadata of an artifact (checked as ``load`` checks it)."""
+    return read(path)[0]
+
+
 def _schema_from(d: dict) -> FeatureSchema:
     return FeatureSchema(
         target=d["target"],
@@ -113,6 +185,29 @@ def _schema_from(d: dict) -> FeatureSchema:
         static_cat_cardinality=tuple(d["static_cat_cardinality"]),
         static_real=tuple(d["static_real"]),
     )
+
+
+def spec_of(meta: dict, where: str) -> tuple[ForecastSpec, Normalizer, ModelParams]:
+    """The forecast spec, normaliser and hyper-parameters an artifact's metadata describes."""
+    try:
+        spec = ForecastSpec(
+            kind=meta["kind"],
+            target=meta["target"],
+            horizon=int(meta["horizon"]),
+            context_multiplier=int(meta["context_multiplier"]),
+            dt_s=float(meta["dt_s"]),
+            quantiles=tuple(float(q) for q in meta["quantiles"]),
+            schema=_schema_from(meta["schema"]),
+        )
+        normalizer = Normalizer.from_dict(meta["normalizer"])
+        params = ModelParams(**meta["params"])
+    except (KeyError, TypeError, ValueError) as exc:
+        raise ArtifactError(f"{where}: model metadata incomplete or invalid ({exc!r})") from None
+    from models.inference import PLAIN
+
+    if spec.kind not in PLAIN:
+        raise ArtifactError(f"{where}: model kind {spec.kind!r}: expected one of {sorted(PLAIN)}")
+    return spec, normalizer, params
 
 
 def check_schema(found: FeatureSchema, expected: FeatureSchema, where: str) -> None:
@@ -125,6 +220,18 @@ def check_schema(found: FeatureSchema, expected: FeatureSchema, where: str) -> N
             )
 
 
+class _Tracked(dict):
+    """A state dict that remembers which names were read (every weight must be used)."""
+
+    def __init__(self, state) -> None:
+        super().__init__(state)
+        self.used: set[str] = set()
+
+    def __getitem__(self, key):
+        self.used.add(key)
+        return super().__getitem__(key)
+
+
 def load(
     path: str | Path,
     *,
@@ -133,67 +240,50 @@ def load(
     n_samples: int | None = None,
     seed: int = 0,
 ):
-    """Read an artifact and return a ready ``TorchForecaster``.
+    """Read an artifact and return a ready ``NumpyForecaster`` (no torch).
 
     ``schema``: if given, the artifact's feature schema must equal it. ``n_samples`` overrides
-    DeepAR's sample paths per window. Raises ArtifactError on any problem.
+    DeepAR's sample paths per window. Raises ArtifactError on any problem: the weights must be
+    exactly those of a model of the artifact's kind and sizes, and it must forecast.
     """
-    from models.runtime import TorchForecaster
+    from models.inference import NumpyForecaster, example_inputs
 
     p = resolve(path)
-    if not p.is_file():
-        raise ArtifactError(f"model file not found: {p}")
-    raw = p.read_bytes()
-    try:
-        blob = torch.load(io.BytesIO(raw), map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many types for damaged files
-        first = (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
-        raise ArtifactError(
-            f"{p}: not a readable model file (corrupt or truncated: {first})"
-        ) from None
-    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
-        raise ArtifactError(f"{p}: not a companion model file (expected format {FORMAT!r})")
-    version = blob.get("format_version")
-    if version != FORMAT_VERSION:
-        raise ArtifactError(
-            f"{p}: model file format version {version!r}, this program reads version {FORMAT_VERSION}"
-        )
-    try:
-        meta, state = blob["meta"], blob["state_dict"]
-        spec = ForecastSpec(
-            kind=meta["kind"],
-            target=meta["target"],
-            horizon=int(meta["horizon"]),
-            context_multiplier=int(meta["context_multiplier"]),
-            dt_s=float(meta["dt_s"]),
-            quantiles=tuple(float(q) for q in meta["quantiles"]),
-            schema=_schema_from(meta["schema"]),
-        )
-        normalizer = Normalizer.from_dict(meta["normalizer"])
-        params = ModelParams(**meta["params"])
-        digest = meta["weights_sha256"]
-    except (KeyError, TypeError, ValueError) as exc:
-        raise ArtifactError(f"{p}: model metadata incomplete or invalid ({exc!r})") from None
-    if weights_digest(state) != digest:
-        raise ArtifactError(f"{p}: weights checksum mismatch (file corrupt)")
+    meta, state = read(p)
+    spec, normalizer, params = spec_of(meta, str(p))
     if schema is not None:
         check_schema(spec.schema, schema, str(p))
-    module = build_module(spec.kind, dims_for(spec), params)
+    tracked = _Tracked(state)
     try:
-        module.load_state_dict(state)
-    except RuntimeError as exc:
-        first = str(exc).strip().splitlines()[0][:160]
-        raise ArtifactError(f"{p}: weights do not fit a {spec.kind} model ({first})") from None
-    fc = TorchForecaster(
-        module,
-        spec,
-        normalizer,
-        optimised=optimised,
-        n_samples=n_samples,
-        seed=seed,
-        meta=meta,
-        params=params,
-    )
+        fc = NumpyForecaster(
+            tracked,
+            spec,
+            normalizer,
+            params,
+            optimised=False,
+            n_samples=n_samples,
+            seed=seed,
+            meta=meta,
+            name=str(p),
+        )
+        y, past, cat, real = (x.astype(np.float32) for x in example_inputs(spec, 1))
+        out = fc._run_plain(y, past, cat.astype(np.int64), real)
+        ok = out.shape == (1, *fc.out_shape) and bool(np.all(np.isfinite(out)))
+    except (KeyError, ValueError, IndexError) as exc:
+        raise ArtifactError(
+            f"{p}: weights do not fit a {spec.kind} model ({_first_line(exc)})"
+        ) from None
+    if not ok:
+        raise ArtifactError(f"{p}: weights do not fit a {spec.kind} model (output {out.shape})")
+    unused = sorted(set(state) - tracked.used)
+    if unused:
+        raise ArtifactError(
+            f"{p}: weights do not fit a {spec.kind} model (unexpected {', '.join(unused[:3])})"
+        )
+    fc.state = state
+    fc.reseed()
+    if optimised:
+        fc.use_optimised()
     return fc
 
 
@@ -202,3 +292,62 @@ def load_default(target: str, **kwargs):
     if target not in DEFAULT_FILES:
         raise ArtifactError(f"default model target {target!r}: expected 'cte' or 'he'")
     return load(f"default:{target}", **kwargs)
+
+
+def load_torch(path: str | Path, *, n_samples: int | None = None, seed: int = 0):
+    """The artifact as a ``models.runtime.TorchForecaster`` (needs torch): the torch module
+    with these weights, for training-side work and for comparing against torch."""
+    import torch
+
+    from models.registry import build_module
+    from models.runtime import TorchForecaster
+
+    p = resolve(path)
+    meta, state = read(p)
+    spec, normalizer, params = spec_of(meta, str(p))
+    module = build_module(spec.kind, dims_for(spec), params)
+    try:
+        module.load_state_dict({k: torch.from_numpy(np.array(v)) for k, v in state.items()})
+    except RuntimeError as exc:
+        raise ArtifactError(
+            f"{p}: weights do not fit a {spec.kind} model ({_first_line(exc)})"
+        ) from None
+    return TorchForecaster(
+        module, spec, normalizer, n_samples=n_samples, seed=seed, meta=meta, params=params
+    )
+
+
+def convert(src: str | Path, dst: str | Path) -> Path:
+    """Rewrite a version-1 (torch pickle) artifact as version 2: the same metadata, weights
+    and digest, plus ``converted_from``. Needs torch; ArtifactError on anything else."""
+    try:
+        import torch
+    except ImportError:
+        raise ArtifactError(
+            "converting a version-1 model file needs torch: pip install 'companion-monitor[train]'"
+        ) from None
+    src = Path(src)
+    if not src.is_file():
+        raise ArtifactError(f"model file not found: {src}")
+    try:
+        blob = torch.load(io.BytesIO(src.read_bytes()), map_location="cpu", weights_only=True)
+    except Exception as exc:  # torch raises many types for damaged files
+        raise ArtifactError(
+            f"{src}: not a readable model file (corrupt or truncated: {_first_line(exc)})"
+        ) from None
+    if not isinstance(blob, dict) or blob.get("format") != FORMAT:
+        raise ArtifactError(f"{src}: not a companion model file (expected format {FORMAT!r})")
+    if blob.get("format_version") != 1:
+        raise ArtifactError(
+            f"{src}: model file format version {blob.get('format_version')!r}, convert reads version 1"
+        )
+    try:
+        meta = dict(blob["meta"])
+        state = {k: v.detach().cpu().contiguous().numpy() for k, v in blob["state_dict"].items()}
+    except (KeyError, TypeError, AttributeError) as exc:
+        raise ArtifactError(f"{src}: model metadata incomplete or invalid ({exc!r})") from None
+    if weights_digest(state) != meta.get("weights_sha256"):
+        raise ArtifactError(f"{src}: weights checksum mismatch (file corrupt)")
+    meta["converted_from"] = {"format_version": 1, "file": src.name}
+    spec_of(meta, str(src))
+    return write(dst, meta, state)

@@ -2,7 +2,12 @@
 
 - ``companion train --model KIND --target {cte,he} --data PATH --horizon 3
   --context-multiplier 3 --out PATH [--epochs --batch-size --lr --grad-clip --preset --seed ...]``
-- ``companion evaluate --model PATH|default:cte|default:he --data PATH --json``
+- ``companion evaluate --model PATH|default:cte|default:he --data PATH --json`` (no torch)
+- ``companion model convert OLD.pt NEW.npz``: a version-1 (torch) artifact as version 2
+- ``companion model info PATH``: an artifact's metadata as JSON (no torch)
+
+Training needs torch (``pip install 'companion-monitor[train]'``); without it ``train`` says so
+in one line.
 """
 
 from __future__ import annotations
@@ -20,7 +25,7 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     p.add_argument("--data", required=True, help="dataset Parquet file")
     p.add_argument("--horizon", type=int, default=3, help="forecast horizon h, steps")
     p.add_argument("--context-multiplier", type=int, default=3, help="cm: context k = cm * h")
-    p.add_argument("--out", required=True, help="artifact path to write (.pt)")
+    p.add_argument("--out", required=True, help="artifact path to write (.npz)")
     p.add_argument("--epochs", type=int, default=None, help="maximum epochs (default 20)")
     p.add_argument("--batch-size", type=int, default=None, help="default: the study's choice")
     p.add_argument("--lr", type=float, default=None, help="Adam learning rate")
@@ -59,8 +64,30 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     e.add_argument("--max-episodes", type=int, default=None, help="score only the first N episodes")
     e.add_argument("--samples", type=int, default=None, help="DeepAR sample paths per window")
     e.add_argument("--seed", type=int, default=0)
-    e.add_argument("--threads", type=int, default=None, help="torch CPU threads")
+    e.add_argument("--threads", type=int, default=None, help="BLAS threads")
     e.set_defaults(func=_evaluate)
+
+    m = sub.add_parser("model", help="model artifact tools: convert, info")
+    msub = m.add_subparsers(dest="model_command", required=True, metavar="{convert,info}")
+    c = msub.add_parser("convert", help="rewrite a version-1 (torch .pt) artifact as version 2")
+    c.add_argument("src", metavar="OLD.pt")
+    c.add_argument("dst", metavar="NEW.npz")
+    c.set_defaults(func=_convert)
+    i = msub.add_parser("info", help="print an artifact's metadata as JSON")
+    i.add_argument("path", metavar="MODEL")
+    i.set_defaults(func=_info)
+
+
+def _need_torch(what: str) -> None:
+    """One line instead of a traceback where the training engine is not installed."""
+    import importlib.util
+
+    if importlib.util.find_spec("torch") is None:
+        from models.errors import ModelError
+
+        raise ModelError(
+            f"{what} needs torch (the training engine): pip install 'companion-monitor[train]'"
+        )
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -69,6 +96,7 @@ def _train(args: argparse.Namespace) -> int:
     from dataclasses import replace
     from pathlib import Path
 
+    _need_torch("companion train")
     from models.artifact import save
     from models.config import TrainConfig
     from models.dataset import load_dataset
@@ -114,7 +142,7 @@ def _train(args: argparse.Namespace) -> int:
         from models.evaluate import evaluate
 
         report = evaluate(result.forecaster, load_dataset(args.eval_data), seed=args.seed)
-        eval_path = Path(str(out).removesuffix(".pt") + ".eval.json")
+        eval_path = Path(out).with_suffix(".eval.json")
         eval_path.write_text(report.to_json() + "\n")
         summary["eval"] = str(eval_path)
     sys.stdout.write(json.dumps(summary) + "\n")
@@ -124,14 +152,13 @@ def _train(args: argparse.Namespace) -> int:
 def _evaluate(args: argparse.Namespace) -> int:
     import sys
 
-    import torch
-
     from models.artifact import load, resolve
     from models.dataset import load_dataset
     from models.evaluate import evaluate
+    from models.threads import set_threads
 
     if args.threads:
-        torch.set_num_threads(args.threads)
+        set_threads(args.threads)
     forecaster = load(args.model, n_samples=args.samples, seed=args.seed)
     report = evaluate(
         forecaster,
@@ -153,4 +180,25 @@ def _evaluate(args: argparse.Namespace) -> int:
             f"P={v.precision:.3f} R={v.recall:.3f} F3={v.f3:.3f} lead={v.lead_time_s}s | "
             f"reactive(margin {r.margin}) F3={r.f3:.3f} lead={r.lead_time_s}s\n"
         )
+    return 0
+
+
+def _convert(args: argparse.Namespace) -> int:
+    import sys
+
+    from models.artifact import convert, load
+
+    out = convert(args.src, args.dst)
+    fc = load(out)  # the new file loads and forecasts, or this is an error
+    sys.stdout.write(f"{out}: {fc.spec.kind} {fc.spec.target}, format version 2\n")
+    return 0
+
+
+def _info(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from models.artifact import read_meta
+
+    sys.stdout.write(json.dumps(read_meta(args.path), indent=1) + "\n")
     return 0

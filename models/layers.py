@@ -6,32 +6,21 @@ batches, TorchScript tracing and the runtime build their inputs from one spec.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import NamedTuple
 
 import torch
 from torch import nn
 
+from models.dims import ModelDims, noncrossing_matrix
 
-@dataclass(frozen=True)
-class ModelDims:
-    """Sizes fixed by the data: context k, horizon h, quantile levels, feature counts."""
-
-    context_length: int
-    horizon: int
-    quantiles: tuple[float, ...]
-    n_past_real: int
-    static_cardinalities: tuple[int, ...]
-    n_static_real: int
-
-    @property
-    def n_quantiles(self) -> int:
-        return len(self.quantiles)
-
-    @property
-    def median_index(self) -> int:
-        """Index of the 0.5 level (the anchor of the non-crossing head)."""
-        return min(range(len(self.quantiles)), key=lambda i: abs(self.quantiles[i] - 0.5))
+__all__ = [
+    "ModelDims",
+    "InputDesc",
+    "describe_inputs",
+    "dummy_inputs",
+    "StaticEmbedding",
+    "NonCrossingQuantiles",
+]
 
 
 class InputDesc(NamedTuple):
@@ -118,13 +107,7 @@ class NonCrossingQuantiles(nn.Module):
     def __init__(self, n_quantiles: int, median_index: int) -> None:
         super().__init__()
         m = median_index
-        cum = torch.zeros(n_quantiles, n_quantiles)
-        for j in range(n_quantiles):
-            for i in range(n_quantiles):
-                if m < i <= j:
-                    cum[i, j] = 1.0
-                elif j <= i < m:
-                    cum[i, j] = -1.0
+        cum = torch.from_numpy(noncrossing_matrix(n_quantiles, m))
         self.register_buffer("cum", cum, persistent=False)
         self.m = m
 

@@ -7,8 +7,8 @@ import importlib
 from torch import nn
 
 from models.config import ModelParams
+from models.dims import ModelDims
 from models.errors import ModelError
-from models.layers import ModelDims
 
 MODULES: dict[str, str] = {
     "tft": "models.tft.module:TFTModule",

@@ -1,9 +1,12 @@
-"""The Forecaster implementation shared by all four kinds: normalisation, eager and optimised
-inference, the static-context cache and DeepAR's noise.
+"""The training side's Forecaster: a torch module plus normalisation, for training, the study
+and evaluation (the monitor runs models.inference.NumpyForecaster, without torch).
 
 The optimised path is TorchScript (traced, frozen) for MQ-CNN, Seq2Seq and DeepAR, and the NumPy
-engine (models.tft.engine) for the TFT, whose static contexts are computed once per episode.
-Either is checked against eager mode when it is built.
+forecaster (models.inference: the TFT engine, checked against the plain NumPy path in float64)
+for the TFT, whose static contexts are computed once per episode. A traced module is checked
+against eager mode in float64 when it is built (trace the float64 copy, compare, then trace
+the float32 module: the verdict does not depend on this machine's float32 rounding); if the
+check fails the forecaster runs eager and says so in one line (logger ``models``).
 
 Inference runs under ``torch.inference_mode``; the single-window path writes into preallocated
 input tensors so the live loop does not allocate per tick beyond the returned array.
@@ -11,6 +14,8 @@ input tensors so the live loop does not allocate per tick beyond the returned ar
 
 from __future__ import annotations
 
+import copy
+import logging
 import warnings
 
 import numpy as np
@@ -18,22 +23,11 @@ import torch
 from torch import nn
 
 from models.api import ForecastSpec, Window, WindowBatch
+from models.inference import CHECK_TOL, MAX_SAMPLE_ROWS, NumpyForecaster
+from models.threads import set_threads  # noqa: F401 - torch's pool too, once torch is loaded
 from models.windowing import Normalizer
 
-# DeepAR: keep B * n_samples rows per forward under this many (memory and cache friendliness).
-MAX_SAMPLE_ROWS = 1 << 18
-# largest |optimised - eager| accepted when the traced module is built (normalised units)
-TRACE_TOL = 1e-5
-
-
-def set_threads(n: int) -> None:
-    """Use ``n`` threads for the forecasters' maths: torch's intra-op pool and NumPy's BLAS
-    (OpenBLAS would otherwise start one busy-waiting thread per core for the TFT engine's
-    larger products). The live monitor, the demo, replay and the benchmarks call it with 1."""
-    from threadpoolctl import threadpool_limits
-
-    torch.set_num_threads(max(1, n))
-    threadpool_limits(limits=max(1, n), user_api="blas")
+log = logging.getLogger("models")
 
 
 class TorchForecaster:
@@ -93,18 +87,27 @@ class TorchForecaster:
         self._past_mean_np, self._past_std_np = self._past_mean.numpy(), self._past_std.numpy()
         self._static_mean_np = self._static_mean.numpy()
         self._static_std_np = self._static_std.numpy()
-        self._ctx_key: bytes | None = None
-        self._ctx: np.ndarray | None = None  # the TFT engine's cached static contexts
-        # the TFT's engine reads one (1, k, 1 + P) array: y, then the past reals
-        self._np_x = np.zeros((1, k, 1 + p), np.float32)
-        self._x_mean = np.array([n.y_mean, *n.past_mean], np.float32)
-        self._x_std = np.array([n.y_std, *n.past_std], np.float32)
         self.optimised = None  # TorchScript module (not the TFT)
         self.engine = None  # models.tft.engine.TFTEngine (the TFT)
+        self._numpy: NumpyForecaster | None = None  # the TFT's optimised path
+        self.note: str | None = None  # why an optimised path is not used
         if optimised and self._split:
-            self.engine = self._build_engine()
+            if params is None:  # the TFT's sizes are on the module
+                from models.config import ModelParams
+
+                params = self.params = ModelParams(hidden_size=module.d, heads=module.heads)
+            self._numpy = NumpyForecaster(
+                self.state, spec, normalizer, params, meta=meta, name=f"{spec.kind} {spec.target}"
+            )
+            self.engine, self.note = self._numpy.engine, self._numpy.note
         elif optimised:
             self.optimised = self._trace()
+
+    @property
+    def state(self) -> dict[str, np.ndarray]:
+        """The module's weights and buffers as NumPy arrays, by state-dict name (what
+        models.artifact saves; a snapshot, not a view)."""
+        return {k: v.detach().cpu().numpy().copy() for k, v in self.module.state_dict().items()}
 
     # -- inputs -------------------------------------------------------------------------
     def _normalise(self, batch: WindowBatch) -> dict[str, torch.Tensor]:
@@ -130,33 +133,14 @@ class TorchForecaster:
             inputs = {**inputs, "noise": self._noise(inputs["y_past"].shape[0])}
         return tuple(inputs[name] for name in self._names)
 
-    def _build_engine(self):
-        """The TFT's NumPy engine, checked against eager mode on example inputs once."""
-        from models.layers import dummy_inputs
-        from models.tft.engine import TFTEngine
-
-        engine = TFTEngine(self.module)
-        example = dummy_inputs(self.module.describe_inputs(), 2)
-        with torch.inference_mode():
-            want = self.module(*example).numpy()
-            got = self._engine_run(engine, *example)
-        err = float(np.abs(got - want).max())
-        if not err <= TRACE_TOL:  # not an ArtifactError: a program bug, not a bad file
-            raise RuntimeError(f"optimised {self.kind} differs from eager by {err:.3g}")
-        return engine
-
-    def _engine_run(self, engine, y_past, past_real, static_cat, static_real) -> np.ndarray:
-        """Normalised tensors -> (B, h, Q) normalised quantiles through the engine."""
-        ctx = engine.static_contexts(static_cat.numpy(), static_real.numpy())
-        x = np.concatenate([y_past.numpy()[..., None], past_real.numpy()], -1)
-        return engine.temporal(x, ctx)
-
     def _trace(self):
-        """Trace and freeze the module; the result is checked against eager mode once.
+        """Trace and freeze the module, checked against eager mode first in float64.
 
         ``check_trace`` (torch's own check) re-traces every method and compares graphs: about
-        90 % of a ~2 s load. One comparison of outputs on the example inputs is the check that
-        matters (optimised == eager within ``TRACE_TOL``) and costs milliseconds.
+        90 % of a ~2 s load. One comparison of outputs on example inputs is the check that
+        matters: the traced float64 copy equals eager float64 within ``CHECK_TOL`` (relative
+        to 1 + |eager|); float64 rounding is ~1e-15 of that, a wrong graph far more. On a
+        failure: eager mode, and one line saying so (never a refused model).
         """
         from models.layers import dummy_inputs
 
@@ -164,14 +148,24 @@ class TorchForecaster:
         if self._stochastic:
             descs = self.module.describe_inputs(self.n_samples)
         example = dummy_inputs(descs, 2)
+        ex64 = tuple(x.double() if x.is_floating_point() else x for x in example)
+        m64 = copy.deepcopy(self.module).double()
         with torch.inference_mode(), warnings.catch_warnings():
             # shape checks inside nn.RNN are constant for fixed feature sizes; not a problem
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
             warnings.simplefilter("ignore", DeprecationWarning)  # trace: still the right tool here
-            frozen = torch.jit.freeze(torch.jit.trace(self.module, example, check_trace=False))
-            err = float((frozen(*example) - self.module(*example)).abs().max())
-            if not err <= TRACE_TOL:  # not an ArtifactError: a program bug, not a bad file
-                raise RuntimeError(f"optimised {self.kind} differs from eager by {err:.3g}")
+            try:
+                want = m64(*ex64)
+                got = torch.jit.freeze(torch.jit.trace(m64, ex64, check_trace=False))(*ex64)
+                err = float(((got - want).abs() / (1.0 + want.abs())).max())
+                frozen = torch.jit.freeze(torch.jit.trace(self.module, example, check_trace=False))
+            except Exception as exc:  # noqa: BLE001 - any failure to trace: run eager
+                err, frozen = exc, None
+        if frozen is None or not err <= CHECK_TOL:
+            what = f"differs from eager by {err:.3g} in float64" if frozen else f"failed ({err})"
+            self.note = f"optimised {self.kind} {what}; running eager"
+            log.warning("%s", self.note)
+            return None
         return frozen
 
     # -- outputs ------------------------------------------------------------------------
@@ -191,17 +185,12 @@ class TorchForecaster:
 
     def predict_batch(self, batch: WindowBatch, chunk: int = 4096) -> np.ndarray:
         """(B, h, Q) quantiles in target units for a batch of raw windows."""
+        if self._numpy is not None:
+            return self._numpy.predict_batch(batch, chunk)
         fn = self.optimised if self.optimised is not None else self.module
         with torch.inference_mode():
             inputs = self._normalise(batch)
             b = inputs["y_past"].shape[0]
-            if self.engine is not None:
-                names = ("y_past", "past_real", "static_cat", "static_real")
-                outs = [
-                    self._engine_run(self.engine, *(inputs[n][i : i + chunk] for n in names))
-                    for i in range(0, b, chunk)
-                ]
-                return np.concatenate(outs, 0) * self._y_std32 + self._y_mean32
             outs = [
                 self._run(fn, {k: v[i : i + chunk] for k, v in inputs.items()})
                 for i in range(0, b, chunk)
@@ -214,9 +203,9 @@ class TorchForecaster:
             return self._denormalise(self._run(self.module, self._normalise(batch)))
 
     def predict(self, window: Window) -> np.ndarray:
-        """(h, Q) quantiles in target units for one raw window (the live hot path)."""
-        if self.engine is not None:
-            return self._predict_engine(window)
+        """(h, Q) quantiles in target units for one raw window."""
+        if self._numpy is not None:
+            return self._numpy.predict(window)
         one = self._one
         y, past = self._np_y, self._np_past
         np.copyto(y, window.y_past, casting="same_kind")
@@ -231,25 +220,6 @@ class TorchForecaster:
             out = fn(*self._args(one))
         return out.numpy()[0] * self._y_std32 + self._y_mean32
 
-    def _predict_engine(self, window: Window) -> np.ndarray:
-        """The TFT: static contexts cached per episode (its covariates do not change while
-        taxiing), the temporal part through the NumPy engine."""
-        x = self._np_x
-        np.copyto(x[0, :, 0], window.y_past, casting="same_kind")
-        np.copyto(x[0, :, 1:], window.past_real, casting="same_kind")
-        np.subtract(x, self._x_mean, out=x)
-        np.divide(x, self._x_std, out=x)
-        cat, real = window.static_cat, window.static_real
-        key = np.asarray(cat).tobytes() + np.asarray(real).tobytes()
-        if key != self._ctx_key:
-            self._set_static(cat, real)
-            self._ctx = self.engine.static_contexts(self._np_cat[None], self._np_sreal[None])
-            self._ctx_key = key
-        out = self.engine.temporal(x, self._ctx)[0]
-        out *= self._y_std32
-        out += self._y_mean32
-        return out
-
     def _set_static(self, cat, real) -> None:
         np.copyto(self._np_cat, cat, casting="unsafe")
         sreal = self._np_sreal
@@ -259,4 +229,5 @@ class TorchForecaster:
 
     def clear_cache(self) -> None:
         """Forget the cached static contexts (the next predict recomputes them)."""
-        self._ctx_key, self._ctx = None, None
+        if self._numpy is not None:
+            self._numpy.clear_cache()

@@ -89,7 +89,7 @@ def _replay(args: argparse.Namespace) -> int:
     specs = list(args.model or ()) + [cfg.requirement(r).model for r in cfg.enabled_requirements]
     if any(not s.startswith("analytic:") for s in specs):
         # before loading: model loading is slow with oversubscribed threads too
-        from models.runtime import set_threads
+        from models.threads import set_threads
 
         set_threads(args.threads)
     forecasters = load_forecasters(cfg, args.model)

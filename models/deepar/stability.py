@@ -48,13 +48,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--windows", type=int, default=400)
     args = ap.parse_args(argv)
-    import torch
-
     from models.artifact import load
     from models.dataset import load_dataset
+    from models.threads import set_threads
     from models.windowing import Part, make_windows
 
-    torch.set_num_threads(1)
+    set_threads(1)
     ds = load_dataset(args.data)
     out = {}
     for n in args.samples:

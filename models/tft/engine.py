@@ -13,18 +13,21 @@ for (1, 160) @ (160, 640)); NumPy's per-operation cost is 0.5 to 1 us. The engin
 - the encoder's constant variable (relative time), the decoder's whole input path and the
   attention output maps are weights-only and computed here once.
 
-The static contexts (fixed within an episode) still come from the torch module; the runtime
-caches them. ``TorchForecaster`` checks this engine against eager mode when it is built.
+The engine is built from the plain NumPy TFT (models.tft.plain) in float64, so the weights-only
+algebra is done in float64 and rounded once; ``cast`` gives the float32 engine that runs. The
+runtime checks the float64 engine against the float64 plain path when it is built (see
+models.inference) and caches the static contexts per episode.
 
 Shapes: B batch, k context, h horizon, T = k + h, d state, G data variables, Q quantiles.
 """
 
 from __future__ import annotations
 
-import numpy as np
-import torch
+import copy
 
-from models.tft.blocks import GRN, GroupedGRNTail, LSTMLayer
+import numpy as np
+
+from models.tft.plain import GRN, GroupedGRNTail, LSTMLayer, PlainTFT
 from models.tft.static import static_constants
 
 _F32 = np.float32
@@ -32,11 +35,11 @@ _HALF = np.float32(0.5)
 _ZERO = np.float32(0.0)
 
 
-def _np(t: torch.Tensor) -> np.ndarray:
-    return np.ascontiguousarray(t.detach().to(torch.float32).numpy())
+def _np(t: np.ndarray) -> np.ndarray:
+    return np.ascontiguousarray(t, dtype=np.float64)
 
 
-def _glu_weights(w: torch.Tensor, b: torch.Tensor) -> tuple[np.ndarray, np.ndarray]:
+def _glu_weights(w: np.ndarray, b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     """An (in, 2o) map followed by GLU -> the same map halved, for ``_glu``."""
     return _np(w * 0.5), _np(b * 0.5)
 
@@ -44,13 +47,13 @@ def _glu_weights(w: torch.Tensor, b: torch.Tensor) -> tuple[np.ndarray, np.ndarr
 def _grn_tail_weights(fc1_w, fc1_b, gate_w, gate_b) -> tuple[np.ndarray, np.ndarray]:
     """fc1 then gate (both (in, out) layout, optional leading group axis) as one GLU map."""
     w = fc1_w @ gate_w
-    b = (fc1_b.unsqueeze(-2) @ gate_w).squeeze(-2) + gate_b
+    b = (fc1_b[..., None, :] @ gate_w)[..., 0, :] + gate_b
     return _glu_weights(w, b)
 
 
-def _linear_t(lin: torch.nn.Linear) -> tuple[np.ndarray, np.ndarray]:
-    """nn.Linear -> (in, out) weight and bias."""
-    return _np(lin.weight.t()), _np(lin.bias)
+def _linear_t(lin) -> tuple[np.ndarray, np.ndarray]:
+    """A Linear (weight (out, in)) -> (in, out) weight and bias."""
+    return _np(lin.weight.T), _np(lin.bias)
 
 
 class _LN:
@@ -58,14 +61,14 @@ class _LN:
     means are matrix-vector products (cheaper than ``np.add.reduce`` at these sizes). The gain
     and bias broadcast against the input: (d,), or (G, 1, d) for one LayerNorm per group."""
 
-    def __init__(self, weight: torch.Tensor, bias: torch.Tensor, eps: float) -> None:
+    def __init__(self, weight: np.ndarray, bias: np.ndarray, eps: float) -> None:
         self.g, self.b = _np(weight), _np(bias)
         d = weight.shape[-1]
-        self.mean = np.full((d, 1), 1.0 / d, _F32)
-        self.eps = _F32(eps)
+        self.mean = np.full((d, 1), 1.0 / d)
+        self.eps = np.float64(eps)
 
     @classmethod
-    def of(cls, norm: torch.nn.LayerNorm) -> _LN:
+    def of(cls, norm) -> _LN:
         return cls(norm.weight, norm.bias, norm.eps)
 
     def __call__(self, x: np.ndarray, affine: bool = True) -> np.ndarray:
@@ -120,7 +123,7 @@ class _GRN:
         assert grn.skip is None, "engine GRNs have d_in == d_out"
         self.w2, self.b2 = _linear_t(grn.fc2)
         self.w, self.b = _grn_tail_weights(
-            grn.fc1.weight.t(), grn.fc1.bias, grn.gate.weight.t(), grn.gate.bias
+            grn.fc1.weight.T, grn.fc1.bias, grn.gate.weight.T, grn.gate.bias
         )
         self.norm = _LN.of(grn.norm)
         self.d = self.w2.shape[1]
@@ -147,7 +150,7 @@ class _GroupedTail:
             tail.fc1.weight[sl], tail.fc1.bias[sl], tail.gate.weight[sl], tail.gate.bias[sl]
         )
         self.b = b[:, None, :]
-        self.norm = _LN(tail.gamma[sl, None], tail.beta[sl, None], 1e-5)  # F.layer_norm's eps
+        self.norm = _LN(tail.gamma[sl, None], tail.beta[sl, None], 1e-5)  # layer_norm's eps
         self.d = tail.d
 
     def __call__(self, pre: np.ndarray, skip: np.ndarray) -> np.ndarray:
@@ -158,10 +161,10 @@ class _GroupedTail:
         return self.norm(y)
 
 
-def _gates_oifg(t: torch.Tensor) -> torch.Tensor:
+def _gates_oifg(t: np.ndarray) -> np.ndarray:
     """LSTMLayer's gate columns (..., 4d) in order i, f, g, o -> o, i, f, g."""
-    i, f, g, o = t.chunk(4, -1)
-    return torch.cat([o, i, f, g], -1)
+    i, f, g, o = np.split(t, 4, axis=-1)
+    return np.concatenate([o, i, f, g], -1)
 
 
 class _LSTM:
@@ -186,14 +189,14 @@ class _LSTM:
     def run(self, xp: np.ndarray, h: np.ndarray, c: np.ndarray, out: np.ndarray) -> np.ndarray:
         """xp (B, n, 4d) projected inputs; h, c (B, d) initial state; writes each step's h into
         ``out[:, t]`` (B, n, d) and returns the final cell state (the final h is out[:, -1])."""
-        d, b = self.d, h.shape[0]
-        z = np.empty((b, 5 * d), _F32)  # o, i, f, g, c
+        d, b, dt = self.d, h.shape[0], self.w_hh.dtype
+        z = np.empty((b, 5 * d), dt)  # o, i, f, g, c
         z[:, 4 * d :] = c
         pre, sig, o = z[:, : 4 * d], z[:, : 3 * d], z[:, :d]
         i_f, g_c, cell = z[:, d : 3 * d], z[:, 3 * d :], z[:, 4 * d :]
-        prod = np.empty((b, 2 * d), _F32)
+        prod = np.empty((b, 2 * d), dt)
         ig, fc = prod[:, :d], prod[:, d:]
-        th = np.empty((b, d), _F32)
+        th = np.empty((b, d), dt)
         mm = np.dot if b == 1 else np.matmul  # np.dot wants a contiguous ``out``
         half, w_hh = _HALF, self.w_hh
         for t in range(xp.shape[1]):
@@ -213,13 +216,26 @@ class _LSTM:
 class TFTEngine:
     """``temporal(x (B, k, G), ctx (B, 4, d)) -> (B, h, Q)`` in normalised units, where x holds
     the encoder's data variables in the module's order (y, then the past reals) and ctx is
-    ``TFTModule.static_contexts``. Equal to the module's ``temporal`` within float rounding."""
+    ``static_contexts``. Equal to the plain TFT's ``temporal`` within float rounding.
 
-    def __init__(self, module) -> None:
-        with torch.no_grad():
-            self._init(module)
+    Built from a ``PlainTFT`` (float64 for the weights-only algebra; any other is converted),
+    in float64; ``cast(np.float32)`` is the engine that runs."""
 
-    def _init(self, m) -> None:
+    def __init__(self, plain: PlainTFT) -> None:
+        if plain.dtype != np.float64:
+            raise ValueError("TFTEngine folds weights in float64: build it from a float64 PlainTFT")
+        self.dtype = np.dtype(np.float64)
+        self._init(plain)
+
+    def cast(self, dtype) -> TFTEngine:
+        """A copy with every array (and the plain TFT behind it) in ``dtype``."""
+        dtype = np.dtype(dtype)
+        out = copy.copy(self)
+        out.__dict__ = _cast(self.__dict__, dtype)
+        out.dtype = dtype
+        return out
+
+    def _init(self, m: PlainTFT) -> None:
         self.k, self.h, self.d, self.heads, self.dk = m.k, m.h, m.d, m.heads, m.dk
         self._module = m
         self._init_static(m)
@@ -227,47 +243,45 @@ class TFTEngine:
         enc = m.enc_vsn
         nc = enc.n_const
         rel = m.rel_time
-        c = enc.folded_constants(rel[:k].unsqueeze(-1))
+        a_sel, a_skip, const_out, const_sel, const_skip = enc.folded_constants(rel[:k, None])
         self.nc = nc
         # data variables' embeddings (G, d) and their grouped GRN tails
         self.w_pre, self.b_pre = _np(enc.emb.w[0][nc:]), _np(enc.emb.b[0][nc:])
         self.w_xi, self.b_xi = _np(enc.emb.w[1][nc:]), _np(enc.emb.b[1][nc:])
         self.var_grn = _GroupedTail(enc.var_grn, nc, enc.n_vars)
         # selection GRN: one map for its first layer and skip, then fc1 * gate
-        self.sel_a = _np(torch.cat([c.a_sel[nc:], c.a_skip[nc:]], 1))  # (G, d + V)
-        self.sel_const = _np(c.const_sel)  # (k, d), + the per-episode context
-        self.skip_const = _np(c.const_skip)  # (k, V)
+        self.sel_a = _np(np.concatenate([a_sel[nc:], a_skip[nc:]], 1))  # (G, d + V)
+        self.sel_const = _np(const_sel)  # (k, d), + the per-episode context
+        self.skip_const = _np(const_skip)  # (k, V)
         self.sel_w, self.sel_b = _grn_tail_weights(
-            enc.sel_fc1.weight.t(), enc.sel_fc1.bias, enc.sel_gate.weight.t(), enc.sel_gate.bias
+            enc.sel_fc1.weight.T, enc.sel_fc1.bias, enc.sel_gate.weight.T, enc.sel_gate.bias
         )
         self.n_vars = enc.n_vars
         self.sel_norm = _LN.of(enc.sel_norm)
-        self.const_out = _np(c.const_out.transpose(0, 1))  # (k, nc, d)
+        self.const_out = _np(const_out.transpose(1, 0, 2))  # (k, nc, d)
         # LSTMs; the decoder's input is weights only
         self.encoder, self.decoder = _LSTM(m.encoder), _LSTM(m.decoder)
-        dpre, dxi = m.dec_emb(rel[k:].unsqueeze(-1))
-        dec_const = m.dec_vsn(dpre, dxi)  # (h, d)
-        self.dec_const = _np(dec_const)
+        self.dec_const = _np(m.decoder_constant())  # (h, d)
         self.dec_xp = self.decoder.project(self.dec_const)  # (h, 4d)
-        self.lstm_w, self.lstm_b = _glu_weights(m.lstm_gate.weight.t(), m.lstm_gate.bias)
+        self.lstm_w, self.lstm_b = _glu_weights(m.lstm_gate.weight.T, m.lstm_gate.bias)
         self.lstm_norm = _LN.of(m.lstm_norm)
         self.enrich = _GRN(m.enrich)
         # attention: queries pre-scaled by 1/sqrt(dk); output map folded into its gate
         hd = m.heads * m.dk
-        scale = torch.ones_like(m.qkv_proj.bias)
+        scale = np.ones_like(m.qkv_proj.bias)
         scale[:hd] = 1.0 / float(m.dk) ** 0.5
-        self.qkv_w = _np((m.qkv_proj.weight * scale[:, None]).t())
+        self.qkv_w = _np((m.qkv_proj.weight * scale[:, None]).T)
         self.qkv_b = _np(m.qkv_proj.bias * scale)
         self.mask = _np(m.mask)  # (h, T)
         gw = m.attn_gate.weight @ m.attn_out.weight  # (2d, dk)
         gb = m.attn_gate.weight @ m.attn_out.bias + m.attn_gate.bias
-        self.attn_w, self.attn_b = _glu_weights(gw.t(), gb)
+        self.attn_w, self.attn_b = _glu_weights(gw.T, gb)
         self.attn_norm = _LN.of(m.attn_norm)
         self.pos = _GRN(m.pos_grn)
-        self.out_w, self.out_b = _glu_weights(m.out_gate.weight.t(), m.out_gate.bias)
+        self.out_w, self.out_b = _glu_weights(m.out_gate.weight.T, m.out_gate.bias)
         self.out_norm = _LN.of(m.out_norm)
         # out_norm's affine feeds the head only: folded into it
-        hw, hb = m.head.weight.t(), m.head.bias
+        hw, hb = m.head.weight.T, m.head.bias
         self.head_w = _np(m.out_norm.weight[:, None] * hw)
         self.head_b = _np(m.out_norm.bias @ hw + hb)
         self.q_m, self.q_cum = m.quantiles.m, _np(m.quantiles.cum)
@@ -282,12 +296,12 @@ class TFTEngine:
             )
             sel = m.static_vsn.select
             self.st_n_cat, self.st_n_vars = n_cat, sel.skip.weight.shape[0]
-            self.st_offsets = m.static_cat_emb.offsets.numpy().astype(np.int64)
+            self.st_offsets = m.static_cat_emb.offsets.astype(np.int64)
             self.st_table = _np(c.table)
-            self.st_a = _np(torch.cat([c.a2, c.ask], 1))  # (S, d + V)
-            self.st_c = _np(torch.cat([c.c2, c.csk]))
+            self.st_a = _np(np.concatenate([c.a2, c.ask], 1))  # (S, d + V)
+            self.st_c = _np(np.concatenate([c.c2, c.csk]))
             self.st_w, self.st_b = _grn_tail_weights(
-                sel.fc1.weight.t(), sel.fc1.bias, sel.gate.weight.t(), sel.gate.bias
+                sel.fc1.weight.T, sel.fc1.bias, sel.gate.weight.T, sel.gate.bias
             )
             self.st_norm = _LN.of(sel.norm)
             emb = m.static_real_emb
@@ -296,17 +310,15 @@ class TFTEngine:
             self.st_real_grn = _GroupedTail(m.static_vsn.var_grn, n_cat, self.st_n_vars)
         self.ctx_w2, self.ctx_b2 = _linear_t(m.ctx_fc2)
         self.ctx_grn = _GroupedTail(m.ctx_tail, 0, 4)
-        self.ctx_sel = _np(m.enc_vsn.sel_ctx.weight.t())
-        self.ctx_enr = _np(m.enrich.ctx.weight.t())
+        self.ctx_sel = _np(m.enc_vsn.sel_ctx.weight.T)
+        self.ctx_enr = _np(m.enrich.ctx.weight.T)
 
     def static_contexts(self, codes: np.ndarray, reals: np.ndarray) -> np.ndarray:
         """codes (B, C) int64, reals (B, S) float32 normalised -> (B, 4, d), exactly
         ``TFTModule.static_contexts`` (the selection and enrichment contexts through their
         GRNs' context layers, then the LSTM's h0 and c0)."""
-        if not self.fold_static:  # no categories or a single variable: the module's own path
-            with torch.inference_mode():
-                ctx = self._module.static_contexts(torch.as_tensor(codes), torch.as_tensor(reals))
-            return ctx.numpy()
+        if not self.fold_static:  # no categories or a single variable: the plain path
+            return self._module.static_contexts(codes, reals).astype(self.dtype)
         d, nv, nc = self.d, self.st_n_vars, self.st_n_cat
         e = self.st_table[codes + self.st_offsets]  # (B, C, d + V + d)
         s = reals @ self.st_a
@@ -325,7 +337,7 @@ class TFTEngine:
         static += np.add.reduce(real_out * u[:, nc:].T[:, :, None], 0)  # (B, d)
         pre = (static @ self.ctx_w2 + self.ctx_b2).reshape(-1, 4, d).transpose(1, 0, 2)
         ctx = self.ctx_grn(pre, static[None])  # (4, B, d)
-        out = np.empty((static.shape[0], 4, d), _F32)
+        out = np.empty((static.shape[0], 4, d), self.dtype)
         np.matmul(ctx[0], self.ctx_sel, out=out[:, 0])
         np.matmul(ctx[1], self.ctx_enr, out=out[:, 1])
         out[:, 2:] = ctx[2:].transpose(1, 0, 2)
@@ -361,7 +373,7 @@ class TFTEngine:
         k, h, d, heads, dk = self.k, self.h, self.d, self.heads, self.dk
         n_t = k + h
         enc_in = self._enc_vsn(x, ctx[:, 0:1])
-        lstm_out = np.empty((b, n_t, d), _F32)
+        lstm_out = np.empty((b, n_t, d), self.dtype)
         c = self.encoder.run(self.encoder.project(enc_in), ctx[:, 2], ctx[:, 3], lstm_out)
         # the decoder's inputs are the same for every row: (1, h, 4d) broadcasts in run()
         self.decoder.run(self.dec_xp[None], lstm_out[:, k - 1], c, lstm_out[:, k:])
@@ -380,7 +392,7 @@ class TFTEngine:
         sc = np.matmul(q, keys)  # (B, H, h, T)
         sc += self.mask
         a = np.add.reduce(_softmax_(sc), 1)
-        a *= _F32(1.0 / heads)  # (B, h, T): mean over heads
+        a *= self.dtype.type(1.0 / heads)  # (B, h, T): mean over heads
         attn = np.matmul(a, qkv[:, :, 2 * hd :])  # (B, h, dk)
         z = attn @ self.attn_w
         z += self.attn_b
@@ -393,6 +405,26 @@ class TFTEngine:
         y += temporal[:, k:]
         raw = self.out_norm(y, affine=False) @ self.head_w
         raw += self.head_b
-        sp = np.logaddexp(_F32(0.0), raw) @ self.q_cum
+        sp = np.logaddexp(_ZERO, raw) @ self.q_cum
         sp += raw[..., self.q_m : self.q_m + 1]
         return sp
+
+
+def _cast(value, dtype):
+    """``value`` with every floating array inside (dicts, lists, tuples, engine parts) in
+    ``dtype``; integer arrays and other values as they are."""
+    if isinstance(value, np.ndarray):
+        return value.astype(dtype) if np.issubdtype(value.dtype, np.floating) else value
+    if isinstance(value, np.floating):
+        return dtype.type(value)
+    if isinstance(value, dict):
+        return {k: _cast(v, dtype) for k, v in value.items()}
+    if isinstance(value, list | tuple):
+        return type(value)(_cast(v, dtype) for v in value)
+    if isinstance(value, PlainTFT):
+        return value  # the unfolded fallback for static contexts: kept in float64
+    if hasattr(value, "__dict__") and type(value).__module__ == __name__:
+        out = copy.copy(value)
+        out.__dict__ = _cast(value.__dict__, dtype)
+        return out
+    return value

@@ -59,7 +59,7 @@ class TFTModule(nn.Module):
         self._fold_static = (
             n_static > 1 and dims.n_static_real > 0 and n_static > dims.n_static_real
         )
-        groups = category_groups(tuple(dims.static_cardinalities))
+        groups = torch.from_numpy(category_groups(tuple(dims.static_cardinalities)))
         self.register_buffer("cat_groups", groups, persistent=False)
         # four static context GRNs (selection, enrichment, h0, c0) share their input
         self.ctx_fc2 = nn.Linear(d, 4 * d)

@@ -71,7 +71,7 @@ _EXACT = {"relu", "clamp", "clamp_min", "clamp_max", "maximum", "minimum", "max"
 _TRANSCENDENTAL = {"exp", "expm1", "tanh", "log", "log1p", "softplus", "pow", "__pow__", "elu"}
 _ADD = {"add", "__add__", "__radd__", "sub", "__sub__", "__rsub__", "__iadd__", "__isub__", "rsub"}
 _MUL = {"mul", "__mul__", "__rmul__", "__imul__"}
-_DIV = {"div", "__truediv__", "__itruediv__", "__rtruediv__"}
+_DIV = {"div", "__truediv__", "__itruediv__", "__rtruediv__", "__rdiv__"}
 _REDUCE = {"sum", "mean"}
 _PRODUCT = {"matmul", "__matmul__", "__rmatmul__", "mm", "bmm", "linear", "addmm", "baddbmm",
             "einsum", "conv1d", "addcmul"}  # fmt: skip
@@ -179,7 +179,10 @@ class Float32Bound(TorchFunctionMode):
                 return self._tap(out, U32 * m, m)
             if name in _DIV:
                 a, b = args[0], args[1]
-                if _is_float(b) or name == "__rtruediv__":  # by a computed value: M restarts
+                if _is_float(b) or name in (
+                    "__rtruediv__",
+                    "__rdiv__",
+                ):  # by a computed value: M restarts
                     return self._tap(out, U32 * out.detach().abs(), out.detach().abs())
                 m = self.mag(a) / abs(b)
                 return self._tap(out, U32 * m, m)

@@ -32,7 +32,7 @@ def _model_file(tmp_path, past_real):
     norm = Normalizer.fit(
         make_dataset(2, 40, seed=1), dataclasses.replace(schema, past_real=fit_on)
     )
-    path = save(TorchForecaster(module, spec, norm, params=params), tmp_path / "m.pt")
+    path = save(TorchForecaster(module, spec, norm, params=params), tmp_path / "m.npz")
     cfg = tmp_path / "monitor.yaml"
     cfg.write_text(
         f"version: 1\nrequirements: {{cte: {{model: {path}}}, he: {{enabled: false}}}}\n"

@@ -8,7 +8,7 @@ import torch
 
 import models
 from models.api import QUANTILES, FeatureSchema, Window
-from models.artifact import DEFAULTS_DIR
+from models.artifact import DEFAULTS_DIR, read_meta
 
 torch.set_num_threads(1)
 
@@ -37,10 +37,10 @@ def test_default_model_loads_and_forecasts_noncrossing_quantiles(target):
 @pytest.mark.parametrize("target", ["cte", "he"])
 def test_default_model_ships_its_evaluation_on_an_unseen_seed(target):
     report = json.loads((DEFAULTS_DIR / f"tft_{target}.eval.json").read_text())
-    meta = torch.load(DEFAULTS_DIR / f"tft_{target}.pt", weights_only=True)["meta"]
+    meta = read_meta(DEFAULTS_DIR / f"tft_{target}.npz")
     assert report["data"]["seed"] != meta["data_seed"]  # held-out seed, never trained on
     assert set(report["violation"]) == {"0.5", "0.95", "0.975", "0.995"}
-    assert (DEFAULTS_DIR / f"tft_{target}.pt").stat().st_size < 8 * 2**20
+    assert (DEFAULTS_DIR / f"tft_{target}.npz").stat().st_size < 8 * 2**20
 
 
 @pytest.mark.parametrize("target", ["cte", "he"])

@@ -19,6 +19,7 @@ from models.config import ModelParams
 from models.layers import ModelDims, dummy_inputs
 from models.registry import build_module
 from models.tft.engine import TFTEngine
+from models.tft.plain import PlainTFT
 
 # rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
 pytestmark = pytest.mark.numerics
@@ -44,6 +45,13 @@ def _module(cfg, d=16, heads=2, seed=0, noise=0.2):
     return module.eval()
 
 
+def _engine(module) -> TFTEngine:
+    """The float32 engine the runtime builds from this module's weights (folded in float64)."""
+    state = {k: v.numpy() for k, v in module.state_dict().items()}
+    params = ModelParams(hidden_size=module.d, heads=module.heads)
+    return TFTEngine(PlainTFT(state, module.dims, params, np.float64)).cast(np.float32)
+
+
 def _engine_out(engine, inputs):
     y, past, cat, real = (t.numpy() for t in inputs)
     ctx = engine.static_contexts(cat, real)
@@ -57,7 +65,7 @@ def test_engine_and_eager_are_within_float32_rounding_of_the_function_for_every_
     cfg, batch_size
 ):
     module = _module(cfg)
-    engine = TFTEngine(module)
+    engine = _engine(module)
     inputs = dummy_inputs(module.describe_inputs(), batch_size, seed=3)
     with torch.inference_mode():
         eager_ctx = module.static_contexts(inputs[2], inputs[3]).numpy()
@@ -82,7 +90,7 @@ def test_engine_at_the_study_size_is_within_float32_rounding_of_the_function(noi
     with torch.inference_mode():
         eager = module(*inputs).numpy()
     exact, sigma = float64_and_sigma(module, *inputs)
-    _, got = _engine_out(TFTEngine(module), inputs)
+    _, got = _engine_out(_engine(module), inputs)
     assert_float32_close(got, exact, sigma, "engine")
     assert_float32_close(eager, exact, sigma, "eager")
 
@@ -94,7 +102,7 @@ def test_a_wrong_fold_is_outside_the_rounding_tolerance():
         module = _module(CONFIGS[0], d=d, heads=heads, noise=0.05)
         inputs = dummy_inputs(module.describe_inputs(), 1, seed=4)
         exact, sigma = float64_and_sigma(module, *inputs, params=False)
-        engine = TFTEngine(module)
+        engine = _engine(module)
         engine.out_w *= np.float32(1 + 1e-3)
         _, got = _engine_out(engine, inputs)
         assert (np.abs(got - exact) > LAMBDA * sigma).any(), d
@@ -104,7 +112,7 @@ def test_single_row_path_is_within_rounding_of_the_batched_path_row_by_row():
     """np.dot (one row) and np.matmul (a batch) round differently; each is within LAMBDA *
     sigma of the function, so they differ by at most twice that."""
     module = _module(CONFIGS[0])
-    engine = TFTEngine(module)
+    engine = _engine(module)
     inputs = dummy_inputs(module.describe_inputs(), 4, seed=5)
     _, sigma = float64_and_sigma(module, *inputs, params=False)
     _, rows = _engine_out(engine, inputs)
@@ -115,7 +123,7 @@ def test_single_row_path_is_within_rounding_of_the_batched_path_row_by_row():
 
 def test_engine_does_not_modify_its_inputs():
     module = _module(CONFIGS[0])
-    engine = TFTEngine(module)
+    engine = _engine(module)
     y, past, cat, real = (t.numpy() for t in dummy_inputs(module.describe_inputs(), 2, seed=6))
     x = np.concatenate([y[..., None], past], -1)
     ctx = engine.static_contexts(cat, real)

@@ -22,11 +22,12 @@ from f32_bound import assert_float32_close, float64_and_sigma, forecaster_float6
 
 import models
 from models.api import QUANTILES, FeatureSchema, ForecastSpec, Window, WindowBatch
-from models.artifact import dims_for
+from models.artifact import dims_for, load_torch
 from models.config import ModelParams
 from models.registry import build_module
 from models.runtime import TorchForecaster
 from models.tft.engine import TFTEngine
+from models.tft.plain import PlainTFT
 from models.windowing import Normalizer
 
 # rerun by `make test-variant` under other BLAS and SIMD kernels (Makefile)
@@ -56,18 +57,27 @@ def _windows(model: str = ""):
 @pytest.mark.parametrize("target", ["cte", "he"])
 def test_shipped_default_reproduces_its_recorded_outputs_eager_and_optimised(target):
     fc = models.load_default(target)
+    tfc = load_torch(f"default:{target}")  # the same weights in the torch module, for sigma
     n = 3  # of the six windows: sigma costs ~1 s a window
     want = REF[f"default_{target}"][:n]
     batch = WindowBatch(*(x[:n] for x in _batch(f"default_{target}")))
-    _, sigma = forecaster_float64_and_sigma(fc.module, fc.normalizer, batch)
+    _, sigma = forecaster_float64_and_sigma(tfc.module, tfc.normalizer, batch)
 
     def close(got, what, rows=slice(None)):
         assert_float32_close(got, want[rows], sigma[rows], what, implementations=2)
 
-    close(fc.eager_predict_batch(batch), "eager")
+    close(tfc.eager_predict_batch(batch), "eager torch")
+    close(fc.plain_predict_batch(batch), "plain NumPy")
     close(fc.predict_batch(batch), "optimised")
+    assert fc.path == "optimised"
     for i, w in enumerate(_windows(f"default_{target}")[:n]):  # single window, static cache
         close(fc.predict(w), f"window {i}", i)
+
+
+def _engine(module) -> TFTEngine:
+    state = {k: v.numpy() for k, v in module.state_dict().items()}
+    params = ModelParams(hidden_size=module.d, heads=module.heads)
+    return TFTEngine(PlainTFT(state, module.dims, params, np.float64)).cast(np.float32)
 
 
 def _paper_module():
@@ -116,7 +126,7 @@ def test_folded_static_selection_equals_the_plain_variable_selection_for_every_c
         grid.shape[0], module.dims.n_static_real, generator=torch.Generator().manual_seed(1)
     )
     assert module._fold_static  # the shipped layout takes the folded path
-    folded = torch.from_numpy(TFTEngine(module).static_contexts(grid.numpy(), reals.numpy()))
+    folded = torch.from_numpy(_engine(module).static_contexts(grid.numpy(), reals.numpy()))
     with torch.inference_mode():
         plain = module.static_contexts(grid, reals)
     # sigma of 4 of the 160 state components of each context (all would take minutes)
