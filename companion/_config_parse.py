@@ -367,6 +367,15 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
             raise ConfigError(
                 f"mavlink.signing_key: expected an existing key file, found {key_raw!r}"
             )
+    sysid = None
+    if m.raw("autopilot_sysid", None) is not None:
+        sysid = m.integer("autopilot_sysid", None, 1, 255)
+    follow = m.boolean("follow_new_autopilot", False)
+    if follow and sysid is not None:
+        raise ConfigError(
+            f"mavlink.follow_new_autopilot: true contradicts autopilot_sysid: {sysid} "
+            "(a pinned autopilot is never left); expected one of the two"
+        )
     est = _estimator(m.section("estimator"))
     m.finish()
     top.finish()
@@ -381,6 +390,6 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
         fusion=fusion,
         tracker=tracker,
         scenario=ScenarioConfig(cloud, period, fallback),
-        mavlink=MavlinkConfig(comp, key, est),
+        mavlink=MavlinkConfig(comp, key, est, sysid, follow),
         source=str(path),
     )

@@ -19,10 +19,19 @@ from collections.abc import Callable
 from dataclasses import dataclass
 from typing import Protocol
 
-from companion.decisions import ActionRequest, Alert, CycleResult, Requirement, Severity
+from companion.decisions import ActionRequest, Alert, AlertKind, CycleResult, Requirement, Severity
 from mavlink_io.commands import CommandTransaction, MavResult
 from mavlink_io.messages import CommandAck, CommandLong
 from mavlink_io.profiles import AutopilotProfile, StopAction, action_command
+
+
+def for_pilot(alert: Alert) -> bool:
+    """Whether an alert goes out as STATUSTEXT (every ground station shows it) or only to the
+    cycle log and console. The pilot needs what calls for attention or closes it: predicted
+    breaches and their escalation and clear, action outcomes, and the monitor's own health
+    (it cannot monitor, and when it can again). A taxi run starting or ending is the pilot's
+    own doing: log only."""
+    return alert.kind is not AlertKind.EPISODE
 
 
 class ActionTransport(Protocol):
@@ -130,7 +139,8 @@ class ActionDispatcher:
 
     One command is in flight at a time; a request while one is in flight joins it. A request
     after the action was ACCEPTED in the same taxi run is not re-sent (the vehicle is already
-    in the commanded mode); :meth:`reset` (a new run) re-arms it.
+    in the commanded mode); a new taxi run (a cycle whose ``episode`` is active with a new
+    index) re-arms it, as does :meth:`reset`.
     """
 
     def __init__(
@@ -159,6 +169,7 @@ class ActionDispatcher:
         self._tx_request: ActionRequest | None = None
         self._waiting: ActionRequest | None = None
         self._accepted = False
+        self._run_index: int | None = None  # taxi run the action is armed for
 
     # -- driver interface -------------------------------------------------------------------------
     def set_target(self, system_id: int, component_id: int, own_system: int | None = None) -> None:
@@ -171,9 +182,15 @@ class ActionDispatcher:
         self._accepted = False
 
     def handle(self, result: CycleResult, now_ns: int) -> None:
-        """Send the cycle's alerts, start its action requests."""
+        """Send the cycle's alerts a pilot needs (:func:`for_pilot`), start its action
+        requests; a new taxi run re-arms the action."""
+        ep = result.episode
+        if ep.active and ep.index != self._run_index:
+            self._run_index = ep.index
+            self._accepted = False
         for alert in result.alerts:
-            self.send_alert(alert, now_ns)
+            if for_pilot(alert):
+                self.send_alert(alert, now_ns)
         for req in result.actions:
             self.request(req, now_ns)
 

@@ -34,7 +34,8 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
         dest="live_sysid",
         type=int,
         metavar="ID",
-        help="autopilot system id (default: learn it)",
+        help="autopilot system id to monitor and command (default: mavlink.autopilot_sysid, "
+        "else learnt from the first vehicle heartbeat)",
     )
     live.add_argument(
         "--time-scale",
@@ -172,16 +173,27 @@ def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
         conn=args.live_conn,
         action_enabled=not args.live_no_action,
         time_scale=args.live_time_scale,
-        system_id=args.live_sysid,
+        system_id=args.live_sysid or cfg.mavlink.autopilot_sysid,
+        follow_new_autopilot=cfg.mavlink.follow_new_autopilot and args.live_sysid is None,
         max_wall_s=args.live_max_s,
         idle_exit_s=args.live_idle_s,
         record_tlog=args.live_record,
         record_mcap=args.live_mcap,
     )
+    from companion.live_io import keep_previous
+
+    for out in (args.live_record, args.live_mcap):
+        if out and (kept := keep_previous(out)) is not None:
+            print(f"companion: previous {out} kept as {kept}", flush=True)
     log = None
     if args.live_log:
         log_path = Path(args.live_log)
         log_path.parent.mkdir(parents=True, exist_ok=True)
+        if (kept := keep_previous(log_path)) is not None:
+            old_cfg = log_path.with_suffix(".config.yaml")
+            if old_cfg.exists():  # beside its log: cycles.1.jsonl, cycles.1.config.yaml
+                old_cfg.rename(kept.with_suffix(".config.yaml"))
+            print(f"companion: previous {log_path} kept as {kept}", flush=True)
         log_path.with_suffix(".config.yaml").write_text(to_yaml(cfg))
         log = open(log_path, "w")  # noqa: SIM115 - closed below
     quiet = args.live_quiet

@@ -148,6 +148,11 @@ class MavlinkConfig:
     component_id: int = 191
     signing_key: Path | None = None
     estimator: EstimatorMapping | None = None  # None: mavlink_io defaults
+    # The autopilot we monitor and command: None learns it from the first vehicle HEARTBEAT.
+    autopilot_sysid: int | None = None
+    # After the autopilot's heartbeat has been silent for the link-lost time, follow the next
+    # vehicle heard (announced to the pilot). Off: the first one learnt stays the only target.
+    follow_new_autopilot: bool = False
 
     def estimator_mapping(self) -> EstimatorMapping:
         """The configured mapping, or mavlink_io's default one."""
@@ -282,6 +287,8 @@ def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
         },
         "mavlink": {
             "component_id": cfg.mavlink.component_id,
+            "autopilot_sysid": cfg.mavlink.autopilot_sysid,
+            "follow_new_autopilot": cfg.mavlink.follow_new_autopilot,
             "signing_key": None
             if cfg.mavlink.signing_key is None
             else str(cfg.mavlink.signing_key),

@@ -146,6 +146,7 @@ class MonitorCore:
             self.last_vehicle = sample
         elif name == "GpsStatus":
             self.last_gps = sample
+            self.fusion.on_gps_fix(t, sample.fix_type)
         elif name == "EkfStatus":
             self.last_ekf = sample
         return None
@@ -315,7 +316,9 @@ class MonitorCore:
         h = HealthInputs(
             t_ns=t,
             start_ns=self._start_ns if self._start_ns is not None else t,
-            last_fix_ns=fu.last_rx_ns,
+            # Until the first position, staleness counts from start, or from the GPS fix when
+            # the autopilot started without one (no position was to be expected before it).
+            last_fix_ns=fu.last_rx_ns if fu.last_rx_ns is not None else fu.fix_acquired_ns,
             last_estimator_ns=self._est.t_ns if self._est is not None else None,
             last_estimator_invalid_ns=self._last_est_invalid_ns,
             last_fusion_reset_ns=fu.last_reset_ns,
@@ -327,6 +330,7 @@ class MonitorCore:
             utc_needed_unknown=self._utc_needed(),
             all_requirements_unusable=self._all_unusable,
             fused_valid=valid,
+            gps_acquiring=fu.gps_fix is False and fu.last_rx_ns is None,
             gps_rejected=fu.rejected,
             estimator_invalid=self._est_invalid,
             fusion_resets=fu.resets,

@@ -33,14 +33,27 @@ class CycleLogWriter:
         if self.count % self.flush_every == 0:
             self.stream.flush()
 
+    def flush(self) -> None:
+        self.stream.flush()
+
     def close(self) -> None:
         """Flush; the caller owns (and closes) the stream."""
         self.stream.flush()
 
 
 def read_cycle_log(stream: IO[str]) -> Iterator[dict]:
-    """Yield the cycle dicts of a log written by :class:`CycleLogWriter` (blank lines skipped)."""
+    """Yield the cycle dicts of a log written by :class:`CycleLogWriter` (blank lines skipped).
+
+    A last line without its newline is a record cut by a killed writer: it is skipped, so a
+    log reads up to its last complete record. Any other malformed line raises ValueError."""
     for line in stream:
+        if not line.endswith("\n"):
+            try:
+                obj = json.loads(line)
+            except ValueError:
+                return  # the cut record at the end
+            yield obj
+            return
         line = line.strip()
         if line:
             yield json.loads(line)

@@ -10,6 +10,13 @@ heading are measured by different sensors:
   else VFR_HUD heading (a lower-priority source is used only while the better one is silent,
   because the sources are correlated and must not be double-counted).
 
+Positions are fused only while the autopilot reports a 3D GPS fix (GPS_RAW_INT ``fix_type``
+>= 3, :meth:`Fusion.on_gps_fix`): before its first fix ArduPilot dead-reckons from an
+arbitrary origin (SITL sends positions a few metres from 0 N 0 E with ``fix_type`` 0), which
+is no position on the runway. Positions fused before the first GPS report turned out to be
+"no fix" are forgotten and the filter starts on the first real fix, silently: acquiring a fix
+is not a divergence. Without any GPS report (logs without GPS_RAW_INT) every position is used.
+
 Outliers (GPS glitches) are gated by the Mahalanobis distance of the innovation and counted;
 ``max_rejects`` consecutive rejections mean the filter, not the sensor, is wrong: it is reset to
 the measurement and the reset is reported (FUSION_DIVERGED). Between fixes the state is coasted
@@ -31,6 +38,7 @@ from companion.geometry import Runway
 _NS = 1e-9
 _HEADING_SOURCE_TIMEOUT_NS = 1_000_000_000  # a better heading source silent this long -> next
 _INIT_RATE_SD_RADPS = math.radians(10.0)
+GPS_3D_FIX = 3  # GPS_FIX_TYPE_3D_FIX; DGPS, RTK float/fixed, static and PPP are above
 
 
 class HeadingSource(Enum):
@@ -90,6 +98,12 @@ class _Channel:
     @property
     def initialised(self) -> bool:
         return self.t_ns is not None
+
+    def forget(self) -> None:
+        """Back to uninitialised (the next measurement starts the filter); counters kept."""
+        self.t_ns = None
+        self.last_accept_ns = None
+        self.consecutive_rejects = 0
 
     def _init(self, t_ns: int, z0: float, z1: float | None, P0) -> None:
         self.x0 = z0
@@ -267,6 +281,9 @@ class Fusion:
         self._fix_t_ns: int | None = None
         self._rx_ns: int | None = None
         self.last_outcome: FixOutcome | None = None
+        self.gps_fix: bool | None = None  # None: no GPS report heard (every position is used)
+        self.fix_acquired_ns: int | None = None  # first 3D fix after a start without one
+        self.positions_without_fix = 0
 
     # -- counters for health ------------------------------------------------------------------
     @property
@@ -297,6 +314,17 @@ class Fusion:
         return self._lat.last_accept_ns
 
     # -- inputs ---------------------------------------------------------------------------------
+    def on_gps_fix(self, t_ns: int, fix_type: int) -> None:
+        """GPS_RAW_INT's ``fix_type``: positions are fused only with a 3D fix (module doc)."""
+        fix = fix_type >= GPS_3D_FIX
+        if fix and self.gps_fix is False and self.fix_acquired_ns is None and self._rx_ns is None:
+            self.fix_acquired_ns = t_ns
+        if not fix and self.gps_fix is None and self._lat.initialised:
+            self._lat.forget()  # what was fused so far came from a receiver without a fix
+            self.along_m, self.along_rate_mps, self.speed_mps = math.nan, 0.0, math.nan
+            self._fix_t_ns = self._rx_ns = None
+        self.gps_fix = fix
+
     def on_position(
         self,
         t_ns: int,
@@ -306,7 +334,14 @@ class Fusion:
         ve_mps: float,
         heading_rad: float | None = None,
     ) -> FixOutcome:
-        """One GLOBAL_POSITION_INT. Velocities north/east in m/s; heading true, rad, or None."""
+        """One GLOBAL_POSITION_INT. Velocities north/east in m/s; heading true, rad, or None.
+        Ignored (and counted) while the GPS reports no 3D fix; its heading is still used."""
+        if self.gps_fix is False:
+            self.positions_without_fix += 1
+            self.last_outcome = FixOutcome.IGNORED
+            if heading_rad is not None:
+                self.on_heading(t_ns, heading_rad, HeadingSource.POSITION)
+            return FixOutcome.IGNORED
         along, cte = self.runway.to_runway_scalar(lat_deg, lon_deg)
         s, c = self._sin, self._cos
         # d(cte)/dt: cte = -c*e + s*n

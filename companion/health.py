@@ -57,6 +57,9 @@ class HealthInputs:
     utc_needed_unknown: bool  # a taxi run is active and UTC is unknown
     all_requirements_unusable: bool  # every enabled requirement has a mismatched model
     fused_valid: bool = True  # the fused state is still usable (coasting through a dropout)
+    # The autopilot reports no GPS fix and has had none since start (start-up, GPS acquiring):
+    # no position is expected yet, so waiting for one is not stale telemetry.
+    gps_acquiring: bool = False
     gps_rejected: int = 0
     estimator_invalid: int = 0
     fusion_resets: int = 0
@@ -81,7 +84,8 @@ class HealthMonitor:
     def issues(self, h: HealthInputs) -> frozenset[HealthIssue]:
         t = h.t_ns
         out: set[HealthIssue] = set()
-        if t - (h.last_fix_ns if h.last_fix_ns is not None else h.start_ns) > self._telemetry_ns:
+        last_fix = h.last_fix_ns if h.last_fix_ns is not None else h.start_ns
+        if not h.gps_acquiring and t - last_fix > self._telemetry_ns:
             out.add(HealthIssue.TELEMETRY_STALE)
         est = h.last_estimator_ns if h.last_estimator_ns is not None else h.start_ns
         if t - est > self._estimator_ns:

@@ -1,46 +1,32 @@
-"""I/O helpers of the live driver (companion/app.py): recording of the link's traffic with
-the driver clock's time, and the HEARTBEAT test for "is this a vehicle"."""
+"""Recorders of the live driver (companion/app.py): the link's traffic with the driver clock's
+time, to a tlog or an MCAP file.
+
+Flush policy (a monitor killed with SIGKILL must leave readable files): the live loop calls
+``flush()`` at least every 0.5 s, so a kill loses at most that much of the recording and
+everything before it is in the file. The MCAP is written without chunks for the same reason:
+a chunk reaches the file only when it is full (1 MB by default, minutes of telemetry). Readers
+(mavlink_io.tlog, replay.mcap_source) read a file cut anywhere up to its last whole record.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Callable
-
-# HEARTBEAT types that are never the vehicle's autopilot (GCS, onboard computer, gimbal, ADS-B,
-# camera) and MAV_AUTOPILOT_INVALID: the same rule as mavlink_io.decode uses to learn it.
-_NOT_VEHICLE_TYPES = frozenset({6, 18, 26, 27, 30})
-_MAV_AUTOPILOT_INVALID = 8
+from pathlib import Path
 
 
-def is_vehicle(pkt) -> bool:
-    f = pkt.fields()
-    return f.get("type") not in _NOT_VEHICLE_TYPES and f.get("autopilot") != _MAV_AUTOPILOT_INVALID
-
-
-class RecordingLink:
-    """A MavlinkLink whose traffic goes to the recorders with the driver clock's time: sent
-    packets when sent, received ones by the loop with the time their samples got."""
-
-    def __init__(self, link, recorders: list, clock_ns: Callable[[], int]) -> None:
-        self._link = link
-        self._recorders = recorders
-        self._clock_ns = clock_ns
-
-    def send(self, msg) -> bytes:
-        raw = self._link.send(msg)
-        if self._recorders:
-            t = self._clock_ns()
-            for r in self._recorders:
-                r.write(raw, t)
-        return raw
-
-    def record_received(self, pkts, t_ns: int) -> None:
-        for r in self._recorders:
-            for pkt in pkts:
-                if not pkt.bad:
-                    r.write(pkt.raw, t_ns)
-
-    def __getattr__(self, name):
-        return getattr(self._link, name)
+def keep_previous(path: str | Path) -> Path | None:
+    """Move an existing output out of the way before a run writes ``path``: a monitor
+    restarted after a crash (systemd ``Restart=on-failure``) must not overwrite the record of
+    the run that crashed. ``run.tlog`` becomes ``run.1.tlog`` (then ``.2``, ...: the lowest
+    number free, so numbers grow with age order). Returns the new name, None if nothing was
+    there."""
+    p = Path(path)
+    if not p.exists():
+        return None
+    n = 1
+    while (q := p.with_name(f"{p.stem}.{n}{p.suffix}")).exists():
+        n += 1
+    p.rename(q)
+    return q
 
 
 class TlogRecorder:
@@ -52,6 +38,9 @@ class TlogRecorder:
 
     def write(self, raw: bytes, t_ns: int) -> None:
         self._w.write(raw, (self._epoch_ns + t_ns) // 1000)
+
+    def flush(self) -> None:
+        self._w.flush()
 
     def close(self) -> None:
         self._w.close()
@@ -67,7 +56,8 @@ class McapRecorder:
 
         self._epoch_ns = epoch_ns
         self._f = open(path, "wb")  # noqa: SIM115 - closed by close()
-        self._w = Writer(self._f)
+        # No chunks: every message record goes to the file as it is written (flush policy).
+        self._w = Writer(self._f, use_chunking=False)
         self._w.start(profile="", library="companion-monitor")
         self._ch = self._w.register_channel(
             topic="/mavlink/raw", message_encoding="mavlink", schema_id=0
@@ -78,6 +68,9 @@ class McapRecorder:
         t = self._epoch_ns + t_ns
         self._w.add_message(self._ch, log_time=t, data=raw, publish_time=t, sequence=self._seq)
         self._seq += 1
+
+    def flush(self) -> None:
+        self._f.flush()
 
     def close(self) -> None:
         self._w.finish()

@@ -41,6 +41,9 @@ class LiveSummary:
     health_issues_seen: tuple[str, ...]
     stopped_by: str
     events: tuple[tuple[int, str, str], ...] = field(default=())
+    # link faults: failures/reopens of the transport, heartbeat losses, reboots, retargets,
+    # peers (GCS, companions...) and other vehicles heard
+    link: dict[str, int] = field(default_factory=dict)
 
     @property
     def first_warning_ns(self) -> int | None:

@@ -74,6 +74,8 @@ scenario:
 mavlink:
   component_id: 191           # 191-194 (MAV_COMP_ID_ONBOARD_COMPUTER..4)
   signing_key: null           # path to a 32-byte key file for MAVLink 2 signing
+  autopilot_sysid: null       # the autopilot to monitor and command (null: the first vehicle heard)
+  follow_new_autopilot: false # true: when it is silent 3 s, follow the next vehicle heard (announced)
   estimator:
     transport: named_value_float   # named_value_float | debug_vect
     cte_name: ACT_CTE

@@ -9,7 +9,11 @@ Accepted forms (MAVLINK.md):
     /dev/ttyACM0:57600, serial:/dev/ttyUSB0:921600, COM3:57600 -> serial device at BAUD
 
 ``MavlinkLink`` owns one pymavlink connection, built with the source system/component the
-caller passes (never pymavlink's 255/0 defaults) and the ardupilotmega dialect.
+caller passes (never pymavlink's 255/0 defaults) and the ardupilotmega dialect. A link that
+fails (a serial adapter unplugged, a TCP peer gone) raises MavlinkIOError from ``recv`` or
+``send``; the caller decides what to do (the live monitor reopens it, companion/live_link.py).
+pymavlink itself would not say so for TCP: its client prints "EOF on TCP socket" and returns
+nothing for ever, its server keeps reading a closed connection; both are hooked here.
 """
 
 from __future__ import annotations
@@ -23,6 +27,11 @@ from enum import Enum
 from mavlink_io.errors import ConnectionStringError, MavlinkIOError
 
 DEFAULT_BAUD = 115200
+# A listening UDP link sends to every peer it has heard; one silent this long (wall s) is
+# dropped, at least one kept: when the autopilot's source port changes (its link or a router
+# restarted), the old port stops getting our packets (pymavlink's default: never, a set that
+# grows with every restart).
+UDP_PEER_TIMEOUT_S = 5.0
 
 
 class LinkKind(Enum):
@@ -120,6 +129,40 @@ def parse_connection_string(text: str) -> LinkSpec:
 Recorder = Callable[[bytes], None]
 
 
+def _peer_gone() -> None:
+    raise ConnectionError("the TCP peer closed the connection")
+
+
+def _tcpin_recv(conn):
+    """pymavlink's tcpin recv, raising when the accepted peer is gone: it would read the
+    closed socket for ever (EOF) or drop it and listen again without a word (reset)."""
+    inner = conn.recv
+
+    def recv(n=None):
+        had_peer = conn.port is not None
+        data = inner(n)
+        # b"" from a readable socket: EOF; port None: pymavlink dropped it on an error (reset)
+        if had_peer and ((isinstance(data, bytes) and not data) or conn.port is None):
+            raise ConnectionError("the TCP peer closed the connection")
+        return data
+
+    return recv
+
+
+def _tcpin_write(conn):
+    """pymavlink's tcpin write, raising when it found the peer gone (it drops the connection
+    and goes back to listening without a word)."""
+    inner = conn.write
+
+    def write(buf):
+        had_peer = conn.port is not None
+        inner(buf)
+        if had_peer and conn.port is None:
+            raise ConnectionError("the TCP peer closed the connection")
+
+    return write
+
+
 class MavlinkLink:
     """One open MAVLink 2 link. ``send`` typed messages, ``recv`` Packets.
 
@@ -148,10 +191,15 @@ class MavlinkLink:
                 source_component=source_component,
                 dialect=DIALECT,
                 retries=1,
+                udp_timeout=UDP_PEER_TIMEOUT_S,
             )
         except Exception as exc:  # pymavlink raises OSError, ValueError, serial errors...
             raise MavlinkIOError(f"cannot open MAVLink link {self.spec}: {exc}") from exc
         self._conn.mav.robust_parsing = True
+        if self.spec.kind is LinkKind.TCP:
+            self._conn.handle_eof = self._conn.handle_disconnect = _peer_gone
+        elif self.spec.kind is LinkKind.TCP_IN:
+            self._conn.recv, self._conn.write = _tcpin_recv(self._conn), _tcpin_write(self._conn)
         self.recorder = recorder
         self.packets_sent = 0
         self.packets_received = 0
@@ -184,7 +232,10 @@ class MavlinkLink:
 
     def send_raw(self, data: bytes, record: bool = True) -> None:
         """Write bytes as they are (fault injection writes garbage through here)."""
-        self._conn.write(data)
+        try:
+            self._conn.write(data)
+        except OSError as exc:  # serial.SerialException is an OSError too
+            raise MavlinkIOError(f"MAVLink link {self.spec} failed: {exc}") from exc
         self.packets_sent += 1
         if record and self.recorder is not None:
             self.recorder(data)

@@ -115,14 +115,29 @@ class DecoderStats:
     bad_signatures: int = 0  # the subset refused for its signature (signing key? replay?)
     unknown_messages: int = 0  # ids the dialect does not know
     no_fix_positions: int = 0  # GLOBAL_POSITION_INT with lat = lon = 0
-    foreign_heartbeats: int = 0  # HEARTBEAT from another system/component than the autopilot
+    # HEARTBEAT of a GCS, companion, gimbal, camera or ADS-B receiver: normal on a link
+    peer_heartbeats: int = 0
+    foreign_heartbeats: int = 0  # HEARTBEAT of another vehicle (not the autopilot we monitor)
     foreign_messages: int = 0  # telemetry from another system than the autopilot, dropped
     estimator_nan: int = 0  # estimator outputs with a NaN value (still passed on)
     estimator_unpaired: int = 0  # a cte or he whose partner never arrived at that time_boot_ms
+    estimator_duplicates: int = 0  # an output repeated (same stamp, same values), dropped
+    estimator_out_of_order: int = 0  # an output stamped before the last one, dropped
+    estimator_restarts: int = 0  # the estimator's stamps went back by more than a restart gap
     ignored: int = 0  # well-formed messages the decoder has no use for
 
 
 _STAT_NAMES = tuple(DecoderStats.__dataclass_fields__)
+
+# An estimator output stamped this much (ms) before the previous one is a restart of the
+# estimator's (or the autopilot's) clock, not a late packet: it starts a new time base.
+ESTIMATOR_RESTART_MS = 3000
+
+
+def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
+    """True for a HEARTBEAT that can be a vehicle's autopilot (not a GCS, companion, gimbal,
+    camera or ADS-B receiver, and not MAV_AUTOPILOT_INVALID)."""
+    return mav_type not in _NOT_AUTOPILOT_TYPES and autopilot != mavlink.MAV_AUTOPILOT_INVALID
 
 
 class Decoder:
@@ -147,6 +162,7 @@ class Decoder:
         self._parser = new_codec(0, 0)
         # (time_boot_ms, cte or None, he or None) waiting for its partner
         self._pending: tuple[int, float | None, float | None] | None = None
+        self._last_est: tuple[int, float, float] | None = None  # (stamp ms, cte, he wire)
         m = self.mapping
         self._cte_key = m.cte_name
         self._he_key = m.he_name
@@ -205,12 +221,11 @@ class Decoder:
 
     def _heartbeat(self, msg, t_ns: int) -> tuple[Sample, ...]:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if not is_vehicle_heartbeat(msg.type, msg.autopilot):
+            self._c["peer_heartbeats"] += 1
+            return ()
         if self.autopilot_system is None or self.autopilot_component is None:
-            if (
-                msg.type in _NOT_AUTOPILOT_TYPES
-                or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID
-                or self.autopilot_system not in (None, sysid)
-            ):
+            if self.autopilot_system not in (None, sysid):
                 self._c["foreign_heartbeats"] += 1
                 return ()
             self.learn_autopilot(sysid, compid)
@@ -317,7 +332,30 @@ class Decoder:
         self._c["foreign_messages"] += 1
         return False
 
-    def _emit_estimator(self, t_ns: int, cte: float, he_wire: float) -> tuple[Sample, ...]:
+    def _in_order(self, stamp_ms: int, cte: float, he_wire: float) -> bool:
+        """Duplicates (same stamp and values: a packet routed twice) and outputs stamped
+        before the last one (reordered) are dropped and counted: each output is one control
+        cycle, and a repeat would count twice in the policy's debounce. A stamp more than
+        ESTIMATOR_RESTART_MS back is a restarted clock and accepted. Stamp 0 = unstamped."""
+        last = self._last_est
+        c = self._c
+        if last is not None and stamp_ms != 0 and last[0] != 0:
+            if stamp_ms == last[0] and _same(cte, last[1]) and _same(he_wire, last[2]):
+                c["estimator_duplicates"] += 1
+                return False
+            if last[0] - ESTIMATOR_RESTART_MS < stamp_ms < last[0]:
+                c["estimator_out_of_order"] += 1
+                return False
+            if stamp_ms <= last[0] - ESTIMATOR_RESTART_MS:
+                c["estimator_restarts"] += 1
+        self._last_est = (stamp_ms, cte, he_wire)
+        return True
+
+    def _emit_estimator(
+        self, t_ns: int, cte: float, he_wire: float, stamp_ms: int
+    ) -> tuple[Sample, ...]:
+        if not self._in_order(stamp_ms, float(cte), float(he_wire)):
+            return ()
         out = EstimatorOutput(t_ns=t_ns, cte_m=float(cte), he_rad=self.mapping.he_to_rad(he_wire))
         if math.isnan(out.cte_m) or math.isnan(out.he_rad):
             self._c["estimator_nan"] += 1
@@ -350,7 +388,7 @@ class Decoder:
             he = value
         if cte is not None and he is not None:
             self._pending = None
-            return self._emit_estimator(t_ns, cte, he)
+            return self._emit_estimator(t_ns, cte, he, tb)
         self._pending = (tb, cte, he)
         return ()
 
@@ -361,7 +399,11 @@ class Decoder:
             return ()
         if not self._estimator_source_ok(msg):
             return ()
-        return self._emit_estimator(t_ns, msg.x, msg.y)
+        return self._emit_estimator(t_ns, msg.x, msg.y, int(msg.time_usec) // 1000)
+
+
+def _same(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
 
 
 def _name(raw) -> str:

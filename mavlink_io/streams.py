@@ -88,6 +88,16 @@ class StreamRequester:
     def stats(self) -> StreamStats:
         return StreamStats(self._requests, self._rerequests, self.method, self._fell_back)
 
+    def restart(self) -> None:
+        """Request every stream again, negotiating the method anew: the autopilot rebooted
+        (its rates reset at boot, and new firmware may answer SET_MESSAGE_INTERVAL otherwise)
+        or it is back after a link loss. Counters are kept."""
+        self.method = StreamMethod.MESSAGE_INTERVAL
+        self._acked = False
+        self._awaiting_ack_since = None
+        self._last_request.clear()
+        self._last_seen.clear()
+
     def on_message(self, msg_id: int, now_ns: int) -> None:
         """Note that a message arrived from the autopilot."""
         if msg_id in self.rates_hz:

@@ -32,6 +32,10 @@ class TlogWriter:
         self._f.write(_STAMP.pack(self._clock_us() if t_us is None else t_us) + raw)
         self.packets += 1
 
+    def flush(self) -> None:
+        """Hand what is buffered to the OS (it survives the process being killed)."""
+        self._f.flush()
+
     def close(self) -> None:
         self._f.flush()
         if self._owns:

@@ -75,7 +75,8 @@ def to_pymavlink(msg: m.OutMessage):
         return cls(
             msg.command, msg.result, msg.progress, 0, msg.target_system, msg.target_component
         )
-    return cls(**dataclasses.asdict(msg))
+    # Shallow (asdict deep-copies): every field is a plain number; this runs per packet sent.
+    return cls(**{f.name: getattr(msg, f.name) for f in dataclasses.fields(msg)})
 
 
 def _from_pymavlink(py) -> m.OutMessage | None:

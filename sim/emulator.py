@@ -13,12 +13,17 @@ who, after a reaction time, steers back on the TRUE position; AUTO resumes), arm
 throttle cut and braking). STATUSTEXT it receives is reassembled, kept with its simulated time
 (``received_texts``) and forwarded, with every other received packet, to the other links.
 Simulated time runs at ``speedup`` x wall clock; ``time_boot_ms`` follows simulated time.
+Link faults: ``link_losses`` (nothing sent or received) and ``reboots`` (silent for a while,
+then time_boot_ms and sequence numbers restart and the stream rates are back to the defaults).
+``next_run`` starts another taxi run on the same autopilot (bench.soak: runs back to back), and
+``link_factory`` lets the links be in-process ones (mavlink_io/memlink.py, sim/loopback.py).
 With a signing key it signs all it sends and drops (and counts) what is not correctly signed
 (sim/emulator_signing.py).
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
 import select
 import signal
@@ -73,6 +78,7 @@ class Emulator:
         gcs: Sequence[str] = (),
         record: str | None = None,
         on_event: Callable[[float, str, str], None] | None = None,
+        link_factory: Callable[..., MavlinkLink] | None = None,
     ) -> None:
         from sim.scenarios import sample_scenarios
         from sim.world import TaxiWorld
@@ -85,9 +91,9 @@ class Emulator:
         self.world = TaxiWorld([scenario], seed=cfg.seed, indices=[0])
         self.telemetry = TelemetryBuilder(self.world, cfg.mapping)
         self._tlog = TlogWriter(record, clock_us=self.telemetry.unix_us) if record else None
+        make = link_factory or MavlinkLink
         self.links = [
-            MavlinkLink(c, cfg.system_id, cfg.component_id, recorder=self._tlog)
-            for c in (conn, *gcs)
+            make(c, cfg.system_id, cfg.component_id, recorder=self._tlog) for c in (conn, *gcs)
         ]
         self._enc = Encoder(cfg.system_id, cfg.component_id)
         self.signing = SigningGate(cfg.signing_key, self._enc, self.links, self._event)
@@ -114,6 +120,9 @@ class Emulator:
         self.stopped_s: float | None = None
         self._ended_s: float | None = None
         self.packets_sent = self.packets_dropped = self.garbage_bursts = 0
+        self.reboots_done = 0
+        self._silent_until = -1.0  # rebooting until this simulated time
+        self._reboots_due = sorted(cfg.faults.reboots)
         self._stop = False
         self._wall0: float | None = None
         self._t0 = 0.0
@@ -148,8 +157,66 @@ class Emulator:
         w.step()
         self.telemetry.after_step()
         self._track_outcome()
+        if self._reboots_due and self.t_s >= self._reboots_due[0]:
+            self._reboots_due.pop(0)
+            self.reboot()
         self._send_due()
         self._service(0.0)
+
+    def reboot(self) -> None:
+        """The autopilot reboots now: silent for ``faults.reboot_s``, then time_boot_ms and
+        the sequence numbers start again and the stream rates are back to the defaults (or
+        off with ``faults.streams_after_reboot=False``). The vehicle itself is unchanged."""
+        f = self.config.faults
+        self.reboots_done += 1
+        self._silent_until = self.t_s + f.reboot_s
+        self.telemetry.boot_t_s = self._silent_until
+        cfg = self.config
+        self._enc = Encoder(cfg.system_id, cfg.component_id)
+        if cfg.signing_key is not None:
+            from mavlink_io.signing import sign_encoder
+
+            sign_encoder(self._enc, cfg.signing_key)
+        for mid in self.intervals_s:
+            on = f.streams_after_reboot
+            self.intervals_s[mid] = 1.0 / DEFAULT_RATES_HZ[mid] if on else None
+            self._next_due[mid] = self._silent_until
+        self._next_heartbeat = self._silent_until
+        self._event("reboot", f"silent for {f.reboot_s:g} s")
+
+    def _silent(self) -> bool:
+        """Nothing goes out or comes in: a link loss or a reboot in progress."""
+        t = self.t_s
+        return t < self._silent_until or _in(self.config.faults.link_losses, t)
+
+    def next_run(self, scenario, seed: int, faults: FaultConfig | None = None) -> None:
+        """Start another taxi run on the same autopilot (no reboot: time_boot_ms goes on, the
+        stream rates asked for stay): a new world for ``scenario`` on ``seed``, fault times
+        relative to its start. The aircraft was repositioned: the caller gives it time."""
+        from sim.world import TaxiWorld
+
+        cfg = dataclasses.replace(
+            self.config, seed=seed, scenario=scenario, faults=faults or FaultConfig()
+        )
+        boot_t = self.telemetry.boot_t_s - self.t_s  # the new world starts at t = 0
+        self.config = cfg
+        self.world = TaxiWorld([scenario], seed=seed, indices=[0])
+        self.telemetry = TelemetryBuilder(self.world, cfg.mapping)
+        self.telemetry.boot_t_s = boot_t
+        self._rng = np.random.default_rng([seed, 0xFA17])
+        self.custom_mode = self.info.mode("AUTO")
+        self.armed = True
+        self._next_due = dict.fromkeys(self.intervals_s, 0.0)
+        self._next_heartbeat = 0.0
+        self._pilot_at = None
+        self.first_cte_violation_s = self.first_he_violation_s = None
+        self.max_abs_cte_m = abs(float(self.world.cte_m[0]))
+        self.max_abs_he_rad = abs(float(self.world.he_rad[0]))
+        self.left_runway = False
+        self.pilot_took_over_s = self.stopped_s = self._ended_s = None
+        self._silent_until = -1.0
+        self._reboots_due = sorted(cfg.faults.reboots)
+        self._wall0 = None
 
     def run_for(self, sim_s: float) -> None:
         """Step for ``sim_s`` simulated seconds at ``speedup`` x wall clock."""
@@ -247,6 +314,8 @@ class Emulator:
         if self._tlog is not None:
             self._tlog.write(raw)
         f = self.config.faults
+        if self._silent():
+            return
         for link in self.links:
             if f.packet_loss and self._rng.random() < f.packet_loss:
                 self.packets_dropped += 1
@@ -284,7 +353,8 @@ class Emulator:
         else:  # a truncated packet: valid start, missing tail
             raw = self._enc.encode(self.telemetry.message(next(iter(DEFAULT_RATES_HZ))))
             data = raw[: int(self._rng.integers(3, len(raw) - 1))]
-        self.links[0].send_raw(data, record=False)
+        if not self._silent():
+            self.links[0].send_raw(data, record=False)
 
     # -- receiving --------------------------------------------------------------------------
     def _service(self, timeout_s: float) -> None:
@@ -295,7 +365,10 @@ class Emulator:
             except (OSError, ValueError):
                 time.sleep(min(timeout_s, 0.01))
         for i, link in enumerate(self.links):
-            for pkt in self.signing.packets(link):
+            pkts = self.signing.packets(link)
+            if self._silent():
+                continue  # read and lost: nobody hears them
+            for pkt in pkts:
                 if pkt.bad:  # corrupt, or refused by signing (counted there); never routed
                     self.signing.rejected(pkt)
                     continue

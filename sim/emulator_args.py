@@ -131,6 +131,23 @@ def add_emulator_run_arguments(p: argparse.ArgumentParser) -> None:
         help="random bytes or truncated packets written on the link, bursts per simulated s",
     )
     f.add_argument(
+        "--link-loss",
+        type=_interval,
+        action="append",
+        default=[],
+        metavar="START:END",
+        help="the link is dead in this simulated interval (nothing sent or received); repeatable",
+    )
+    f.add_argument(
+        "--reboot-at",
+        type=_non_negative,
+        action="append",
+        default=[],
+        metavar="S",
+        help="the autopilot reboots at this simulated time: 2 s silent, then time_boot_ms and "
+        "sequence numbers restart and stream rates are back to the defaults; repeatable",
+    )
+    f.add_argument(
         "--estimator-nan",
         type=_probability,
         default=0.0,

@@ -21,6 +21,14 @@ class FaultConfig:
     packet_loss: float = 0.0  # probability each sent packet is dropped
     garbage_hz: float = 0.0  # bursts of random bytes / truncated packets per simulated s
     estimator_nan: float = 0.0  # probability an estimator output is NaN
+    # The link is dead (nothing sent, nothing received: a cable pulled, a radio out of range).
+    link_losses: tuple[tuple[float, float], ...] = ()
+    # The autopilot reboots at these simulated times: silent for ``reboot_s``, then
+    # time_boot_ms and sequence numbers restart and the stream rates are back to the defaults
+    # (or off, ``streams_after_reboot=False``, until somebody asks again).
+    reboots: tuple[float, ...] = ()
+    reboot_s: float = 2.0
+    streams_after_reboot: bool = True
 
 
 @dataclass(frozen=True)
@@ -92,6 +100,8 @@ def config_from_args(args) -> EmulatorConfig:
         packet_loss=args.packet_loss,
         garbage_hz=args.garbage,
         estimator_nan=args.estimator_nan,
+        link_losses=tuple(getattr(args, "link_loss", ())),
+        reboots=tuple(getattr(args, "reboot_at", ())),
     )
     from sim.episode import make_scenario
 

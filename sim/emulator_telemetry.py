@@ -74,6 +74,9 @@ class TelemetryBuilder:
         self._prev_he = float(world.he_rad[0])
         self._prev_t = world.t_s
         self.yaw_rate = 0.0
+        self.boot_t_s = -BOOT_OFFSET_S  # simulated time at which the autopilot booted
+        self._pos_cache: tuple[float, float, float, float, float] | None = None
+        self._pos_t = math.nan  # world time of the cached position
 
     def after_step(self) -> None:
         """Update derived rates once per world step."""
@@ -85,12 +88,18 @@ class TelemetryBuilder:
         self._prev_he, self._prev_t = float(w.he_rad[0]), w.t_s
 
     def boot_ms(self) -> int:
-        return int(round((self.world.t_s + BOOT_OFFSET_S) * 1000))
+        return int(round((self.world.t_s - self.boot_t_s) * 1000))
 
     def unix_us(self) -> int:
         return self.utc0_us + int(round(self.world.t_s * 1e6))
 
     def _pos(self) -> tuple[float, float, float, float, float]:
+        # Once per world step, not once per message: the geodesy dominates the emulator's cost.
+        if self._pos_t != self.world.t_s or self._pos_cache is None:
+            self._pos_cache, self._pos_t = self._compute_pos(), self.world.t_s
+        return self._pos_cache
+
+    def _compute_pos(self) -> tuple[float, float, float, float, float]:
         w = self.world
         lat, lon = w.lat_lon()
         hdg = float(w.heading_rad[0])

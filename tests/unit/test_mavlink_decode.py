@@ -77,7 +77,8 @@ def test_autopilot_learnt_from_first_vehicle_heartbeat_and_other_systems_counted
     assert d.decode(_hb(other), 3) == ()
     assert d.decode(_wire(_gpi(471968900, -1193326000), other), 4) == ()
     s = d.stats
-    assert s.foreign_heartbeats == 2 and s.foreign_messages == 1
+    # the GCS is a peer (normal on a link), system 7 another vehicle
+    assert s.peer_heartbeats == 1 and s.foreign_heartbeats == 1 and s.foreign_messages == 1
     assert d.autopilot_system == 1
 
 
@@ -156,7 +157,7 @@ def test_configured_system_id_still_rejects_a_gcs_heartbeat_on_that_system():
     assert d.decode(_hb(new_codec(2, 1)), 2) == ()
     (state,) = d.decode(_hb(), 3)
     assert (state.system_id, state.component_id) == (1, 1)
-    assert d.stats.foreign_heartbeats == 2
+    assert d.stats.peer_heartbeats == 1 and d.stats.foreign_heartbeats == 1
 
 
 def test_random_bytes_and_truncated_packets_never_raise_and_good_packets_survive():
