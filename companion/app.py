@@ -2,7 +2,7 @@
 
 ``LiveMonitor(config, forecasters, options).run()`` owns the loop (KISS-ICP's ``pipeline``: the
 core touches no socket or clock, this module does); ``start()`` / ``step()`` / ``close()`` are
-the same loop one iteration at a time, for drivers on an injected clock (sim/loopback.py):
+the same loop one iteration at a time, for drivers on an injected clock (harness/loopback.py):
 
 - learns the autopilot's system id from its first vehicle HEARTBEAT (or takes the pinned one,
   ``mavlink.autopilot_sysid``) and adopts it as its own, then sends the companion HEARTBEAT at
@@ -101,7 +101,7 @@ class LiveMonitor:
     let the CLI and the demo print and collect; ``log_stream`` receives the JSONL cycle log.
     ``wall_ns`` is the wall clock, ``sleep(s)`` how the loop waits while its link is down, and
     ``link_factory(conn, source_system, source_component)`` opens the link (default: a
-    ``mavlink_io.connection.MavlinkLink``); tests and sim/loopback.py inject all three.
+    ``mavlink_io.connection.MavlinkLink``); tests and harness/loopback.py inject all three.
     """
 
     def __init__(

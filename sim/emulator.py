@@ -16,7 +16,7 @@ Simulated time runs at ``speedup`` x wall clock; ``time_boot_ms`` follows simula
 Link faults: ``link_losses`` (nothing sent or received) and ``reboots`` (silent for a while,
 then time_boot_ms and sequence numbers restart and the stream rates are back to the defaults).
 ``next_run`` starts another taxi run on the same autopilot (bench.soak: runs back to back), and
-``link_factory`` lets the links be in-process ones (mavlink_io/memlink.py, sim/loopback.py).
+``link_factory`` lets the links be in-process ones (mavlink_io/memlink.py, harness/loopback.py).
 With a signing key it signs all it sends and drops (and counts) what is not correctly signed
 (sim/emulator_signing.py).
 """

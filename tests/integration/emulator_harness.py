@@ -94,7 +94,9 @@ class Companion:
         self.packets: list = []
 
     def pump(self, seconds: float, until=None) -> bool:
-        """Receive and decode for up to ``seconds``; stop early when ``until()`` is true."""
+        """Receive and decode for up to ``seconds``; stop early when ``until()`` is true.
+        With ``until``, ``seconds`` is a bound (a first contact waits for the emulator's
+        process to start, seconds on a loaded machine), not a timing goal."""
         end = time.monotonic() + seconds
         while time.monotonic() < end:
             now = time.monotonic_ns()

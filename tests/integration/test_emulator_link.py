@@ -56,7 +56,7 @@ def test_rover_streams_telemetry_acks_hold_and_brakes_to_a_stop():
             "--duration",
             "40",
         ) as proc:
-            assert comp.pump(10, lambda: len(comp.of(PositionFix)) >= 20)
+            assert comp.pump(30, lambda: len(comp.of(PositionFix)) >= 20)
             hb = next(s for s in comp.of(VehicleState))
             assert (hb.system_id, hb.component_id, hb.vehicle_type, hb.autopilot) == (1, 1, 10, 3)
             assert hb.custom_mode == 10 and hb.armed  # AUTO, armed
@@ -117,7 +117,7 @@ def test_stream_rates_follow_requests_with_fallback_on_old_firmware(old_firmware
             "60",
             *flags,
         ) as proc:
-            assert comp.pump(5, lambda: len(comp.of(PositionFix)) >= 5)
+            assert comp.pump(30, lambda: len(comp.of(PositionFix)) >= 5)
             req = StreamRequester(
                 1, 1, {MSG_GLOBAL_POSITION_INT: 2.0, MSG_ATTITUDE: 2.0}, ack_timeout_ns=500_000_000
             )
@@ -203,7 +203,7 @@ def test_record_writes_a_tlog_of_sent_and_received_packets_on_sim_time(tmp_path)
             "--record",
             str(out),
         ) as proc:
-            assert comp.pump(5, lambda: len(comp.of(PositionFix)) > 3)
+            assert comp.pump(30, lambda: len(comp.of(PositionFix)) > 3)
             comp.link.send(set_mode_command(1, 1, 0))
             comp.pump(20, lambda: proc.poll() is not None)
             finish(proc)

@@ -244,10 +244,10 @@ def test_sigkill_mid_run_leaves_readable_logs_and_the_restart_keeps_them(tmp_pat
     port = free_port()
     cfg = write_config(tmp_path / "m.yaml")
     log, tlog, mcap = tmp_path / "cycles.jsonl", tmp_path / "run.tlog", tmp_path / "run.mcap"
-    mon_cmd = [sys.executable, "-m", "companion.cli", "--conn", f"udpin:127.0.0.1:{port}",
+    mon_cmd = [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}",
                "--config", str(cfg), "--test-forecaster", "--time-scale", "6", "--quiet",
                "--log", str(log), "--record", str(tlog), "--mcap", str(mcap)]  # fmt: skip
-    emu_cmd = [sys.executable, "-m", "companion.cli", "sim", "--conn", f"udpout:127.0.0.1:{port}",
+    emu_cmd = [sys.executable, "-m", "cli", "sim", "--conn", f"udpout:127.0.0.1:{port}",
                "--seed", "89", "--speedup", "6", "--profile", "ardupilot-rover",
                "--duration", "120"]  # fmt: skip
     out, said = subprocess.DEVNULL, tmp_path / "monitor.out"

@@ -3,7 +3,7 @@ hand against a scripted autopilot of hand-made packets over an in-process link.
 
 Not a test module. The scripted autopilot is far cheaper than the emulator's world (an hour
 of taxiing in seconds), so tests of what the monitor sends over long stretches use it; tests
-of closed-loop behaviour use sim/loopback.py (the emulator).
+of closed-loop behaviour use harness/loopback.py (the emulator).
 
 The script: an aircraft taxis down KMWH 04 along the centreline with a gentle lateral sway
 (|cte| <= ``sway_m``), ``run_s`` per taxi run then ``rest_s`` standing still, over and over;
@@ -22,7 +22,7 @@ import math
 
 from companion.app import LiveMonitor, LiveOptions, load_forecasters
 from companion.config import default_config
-from companion.geometry import KMWH_04
+from geometry import KMWH_04
 from mavlink_io import messages as m
 from mavlink_io.memlink import memory_pair
 from mavlink_io.statustext import StatusTextAssembler

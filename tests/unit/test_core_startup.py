@@ -16,7 +16,7 @@ from core_synth import FakeForecaster
 from companion.config import default_config
 from companion.core import MonitorCore
 from companion.decisions import AlertKind, HealthIssue, Requirement
-from companion.geometry import KMWH_04
+from geometry import KMWH_04
 from mavlink_io.samples import Attitude, EstimatorOutput, GpsStatus, PositionFix
 
 _NS = 1_000_000_000

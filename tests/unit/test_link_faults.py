@@ -1,6 +1,6 @@
 """Faults a real link has, each against the live loop itself (companion.app.LiveMonitor) on an
 injected clock: a scripted autopilot of hand-made packets (tests/unit/live_rig.py) or the
-emulator (sim/loopback.py), over in-process links. What the monitor does about each fault is
+emulator (harness/loopback.py), over in-process links. What the monitor does about each fault is
 documented in docs/FAULTS.md; the rule each test checks is in its name."""
 
 from __future__ import annotations
@@ -157,9 +157,9 @@ def test_a_link_error_mid_run_is_reported_and_the_link_reopened():
     when the device is back it reopens and hears the autopilot again. Before: MavlinkIOError
     left the loop and the monitor exited."""
     from companion.app import load_forecasters
+    from harness.loopback import Loopback
     from mavlink_io.profiles import AutopilotProfile
     from sim.emulator_config import EmulatorConfig
-    from sim.loopback import Loopback
 
     cfg = rig_config()
     fc, _ = load_forecasters(cfg, test_forecaster=True)
@@ -191,9 +191,9 @@ def test_two_taxi_runs_in_one_session_each_get_their_hold():
     """Rule: the action is re-armed by the new taxi run itself (the cycle's typed episode), so
     a second violating run in one session is stopped too."""
     from companion.app import load_forecasters
+    from harness.loopback import Loopback
     from mavlink_io.profiles import AutopilotProfile
     from sim.emulator_config import EmulatorConfig, FaultConfig
-    from sim.loopback import Loopback
     from sim.scenarios import sample_scenarios
 
     cfg = rig_config()
