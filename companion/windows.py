@@ -19,7 +19,7 @@ import math
 
 import numpy as np
 
-from models.api import DERIVED_PAST_REAL, ORIENTING_COLUMN, Window, toward_edge
+from models.api import DERIVED_PAST_REAL, Window, toward_edge
 
 # Row layout of the history buffer.
 COL_Y_CTE = 0  # |cte| - thr, m
@@ -41,8 +41,7 @@ _RAW_COLUMNS = {
 PAST_REAL_COLUMNS: dict[str, int | tuple[int, int]] = {
     **_RAW_COLUMNS,
     **{
-        name: (_RAW_COLUMNS[src], _RAW_COLUMNS[ORIENTING_COLUMN])
-        for name, src in DERIVED_PAST_REAL.items()
+        name: (_RAW_COLUMNS[src], _RAW_COLUMNS[by]) for name, (src, by) in DERIVED_PAST_REAL.items()
     },
 }
 TARGET_COLUMNS: dict[str, int] = {"y_cte_m": COL_Y_CTE, "y_he_deg": COL_Y_HE}

@@ -20,20 +20,30 @@ def toward_edge(value, cte_m):
     the centerline, he > 0 nose left). For the fused heading error: > 0 while the aircraft
     closes on the edge it is nearest, < 0 while it heads back (at 5 m/s, +3 deg is 0.26 m/s
     toward the edge); for the estimator's cte: > 0 when the estimate puts the aircraft on its
-    true side, so the controller steers it back. Floats and arrays; 0 on the centerline."""
+    true side, so the controller steers it back. Floats and arrays; 0 on the centerline.
+
+    The same maths orients by the fused heading error instead (``value * sign(he)``): then
+    ``value`` is seen from the heading limit the nose is nearer (the he model's inputs)."""
     return value * np.sign(cte_m)
 
 
-# Past inputs derived from other columns: name -> the column that ``toward_edge`` orients by
-# the fused cte (``cte_act_m``). The model then sees every signed input in the frame of the
-# edge it is nearest, which the unsigned target (|cte| - 5) alone does not give it. The
-# monitor computes the same from its fused state (companion/windows.py).
-DERIVED_PAST_REAL: dict[str, str] = {
-    "he_out_deg": "he_act_deg",
-    "cte_est_out_m": "cte_est_m",
-    "he_est_out_deg": "he_est_deg",
+# Past inputs derived from other columns: name -> (value column, orienting column); the input
+# is ``toward_edge(value, orienting)`` row by row. The model then sees every signed input in
+# the frame of the limit it is nearest, which the unsigned target (|cte| - 5 or |he| - 5)
+# alone does not give it:
+# - oriented by the fused cte (``*_out_*``, the cte model): toward the nearer runway edge;
+# - oriented by the fused he (``*_hdg_*``, the he model): toward the heading limit the nose is
+#   nearer; e.g. ``he_est_hdg_deg`` > |he| means the estimate over-reads the heading, so the
+#   controller steers the nose back across the centerline (docs/RESULTS.md, "The he model").
+# The monitor computes the same from its fused state (companion/windows.py).
+DERIVED_PAST_REAL: dict[str, tuple[str, str]] = {
+    "he_out_deg": ("he_act_deg", "cte_act_m"),
+    "cte_est_out_m": ("cte_est_m", "cte_act_m"),
+    "he_est_out_deg": ("he_est_deg", "cte_act_m"),
+    "he_est_hdg_deg": ("he_est_deg", "he_act_deg"),
+    "cte_est_hdg_m": ("cte_est_m", "he_act_deg"),
+    "cte_hdg_m": ("cte_act_m", "he_act_deg"),
 }
-ORIENTING_COLUMN = "cte_act_m"
 
 
 @dataclass(frozen=True)

@@ -41,7 +41,9 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
         "--past-real",
         default=None,
         help="comma-separated past inputs (default: cte_est_m,he_est_deg): dataset columns or "
-        "the derived he_out_deg, cte_est_out_m, he_est_out_deg (oriented toward the nearer edge)",
+        "the derived inputs of models.api.DERIVED_PAST_REAL: he_out_deg, cte_est_out_m, "
+        "he_est_out_deg (oriented toward the nearer edge), he_est_hdg_deg, cte_est_hdg_m, "
+        "cte_hdg_m (oriented toward the heading limit the nose is nearer)",
     )
     p.add_argument("--device", default="cpu", choices=("cpu", "cuda", "auto"))
     p.add_argument("--threads", type=int, default=None, help="torch CPU threads")

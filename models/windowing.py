@@ -21,7 +21,7 @@ from enum import Enum
 
 import numpy as np
 
-from models.api import DERIVED_PAST_REAL, ORIENTING_COLUMN, FeatureSchema, WindowBatch, toward_edge
+from models.api import DERIVED_PAST_REAL, FeatureSchema, WindowBatch, toward_edge
 from models.errors import ModelError
 
 SPLIT_FRACTIONS: tuple[float, float, float] = (0.7, 0.1, 0.2)
@@ -99,7 +99,7 @@ def _column(cols: dict, name: str) -> np.ndarray:
     if name in cols:
         return cols[name]
     if name in DERIVED_PAST_REAL:
-        needs = (DERIVED_PAST_REAL[name], ORIENTING_COLUMN)
+        needs = DERIVED_PAST_REAL[name]  # (value column, orienting column)
         missing = [c for c in needs if c not in cols]
         if not missing:
             return toward_edge(cols[needs[0]], cols[needs[1]])

@@ -172,6 +172,22 @@ def test_outward_heading_input_is_the_fused_heading_signed_by_the_fused_cte():
     assert w.past_real[-1, 2] == pytest.approx(est * side, abs=1e-6)
 
 
+def test_heading_oriented_inputs_are_signed_by_the_fused_heading_live():
+    """Rule: the live history serves the he model's ``*_hdg_*`` inputs as the dataset defines
+    them (models.api.DERIVED_PAST_REAL): the value times the sign of the fused he."""
+    cfg = default_config()
+    names = ("he_est_hdg_deg", "cte_est_hdg_m", "cte_hdg_m")
+    fc = FakeForecaster("he", past_real=names)
+    core = MonitorCore(cfg, {Requirement.CTE: FakeForecaster("cte"), Requirement.HE: fc}, lambda: 0)
+    results = _run(core, taxi_run(duration_s=30.0, he_drift_degps=0.4, he_drift_start_s=5.0))
+    last = next(r for r in reversed(results) if r.forecast(Requirement.HE) is not None)
+    cte, he = last.metric(Requirement.CTE), last.metric(Requirement.HE)
+    assert abs(he.actual) > 1.0
+    s = 1.0 if he.actual > 0 else -1.0
+    w = fc.windows[-1]
+    assert w.past_real[-1] == pytest.approx([he.estimated * s, cte.estimated * s, cte.actual * s])
+
+
 def test_gps_dropout_stops_forecasts_and_reports_stale_telemetry():
     core = _core()
     results = _run(core, taxi_run(drift_start_s=None, dropout=(15.0, 20.0)))

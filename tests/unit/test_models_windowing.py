@@ -89,6 +89,19 @@ def test_derived_input_is_computed_from_the_fused_columns():
     assert np.isclose(norm.past_mean[1], tr.astype(np.float64).mean())
 
 
+def test_heading_oriented_inputs_are_signed_by_the_fused_heading():
+    """Rule: the he model's ``*_hdg_*`` inputs are value * sign(fused he) row by row."""
+    ds = make_dataset(2, 50, seed=5)
+    names = ("he_est_hdg_deg", "cte_est_hdg_m", "cte_hdg_m")
+    schema = dataclasses.replace(FeatureSchema.for_target("he"), past_real=names)
+    te = make_windows(ds, schema, 6, 2, Part.TEST)
+    ep0 = ds.episode(0)
+    t = int(te.origin[0])
+    s = np.sign(ep0["he_act_deg"])
+    for j, col in enumerate(("he_est_deg", "cte_est_m", "cte_act_m")):
+        assert np.allclose(te.past_real[0, :, j], (ep0[col] * s)[t - 5 : t + 1]), col
+
+
 def test_unknown_input_names_the_missing_column():
     ds = make_dataset(2, 30, seed=1)
     schema = dataclasses.replace(FeatureSchema.for_target("cte"), past_real=("no_such_m",))
