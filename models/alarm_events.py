@@ -87,10 +87,11 @@ def poisson_rate_ci95(events: int, hours: float) -> list[float] | None:
     [0, 3.689]."""
     if hours <= 0:
         return None
-    from scipy.stats import chi2
+    # chi2.ppf(p, 2k) / 2 == gammaincinv(k, p); scipy.special imports far faster than stats
+    from scipy.special import gammaincinv
 
-    lo = 0.0 if events == 0 else chi2.ppf(0.025, 2 * events) / 2.0
-    hi = chi2.ppf(0.975, 2 * events + 2) / 2.0
+    lo = 0.0 if events == 0 else gammaincinv(events, 0.025)
+    hi = gammaincinv(events + 1, 0.975)
     return [round(float(lo) / hours, 3), round(float(hi) / hours, 3)]
 
 

@@ -62,10 +62,16 @@ def dims_for(spec: ForecastSpec) -> ModelDims:
 
 
 def save(forecaster, path: str | Path, extra: dict | None = None) -> Path:
-    """Write ``forecaster`` (a ``TorchForecaster``) to ``path``; returns the path.
+    """Write ``forecaster`` (a ``TorchForecaster``, or a calibrated one: its calibration is
+    kept in the metadata) to ``path``; returns the path.
 
-    ``extra`` is merged into the metadata (e.g. training time, dataset seed).
+    ``extra`` is merged into the metadata (e.g. training time, dataset seed, a calibration).
     """
+    from models.calibration import CalibratedForecaster
+
+    if isinstance(forecaster, CalibratedForecaster):
+        extra = {**forecaster.calibration.to_meta_entry(), **(extra or {})}
+        forecaster = forecaster.base
     spec: ForecastSpec = forecaster.spec
     state = {k: v.detach().cpu().clone() for k, v in forecaster.module.state_dict().items()}
     meta = dict(forecaster.meta)
@@ -132,8 +138,11 @@ def load(
     optimised: bool = True,
     n_samples: int | None = None,
     seed: int = 0,
+    calibrated: bool = True,
 ):
-    """Read an artifact and return a ready ``TorchForecaster``.
+    """Read an artifact and return a ready ``TorchForecaster`` (wrapped in a
+    ``models.calibration.CalibratedForecaster`` when the artifact carries a calibration and
+    ``calibrated``).
 
     ``schema``: if given, the artifact's feature schema must equal it. ``n_samples`` overrides
     DeepAR's sample paths per window. Raises ArtifactError on any problem.
@@ -194,7 +203,21 @@ def load(
         meta=meta,
         params=params,
     )
-    return fc
+    return _calibrated(fc, meta, p) if calibrated else fc
+
+
+def _calibrated(fc, meta: dict, p: Path):
+    """``fc`` with the split-conformal calibration stored in ``meta`` (models/calibration.py)
+    applied, or ``fc`` itself when the artifact has none."""
+    from models.calibration import META_KEY, CalibratedForecaster, Calibration
+    from models.errors import ModelError
+
+    if META_KEY not in meta:
+        return fc
+    try:
+        return CalibratedForecaster(fc, Calibration.from_meta(meta[META_KEY], fc.spec))
+    except ModelError as exc:
+        raise ArtifactError(f"{p}: {exc}") from None
 
 
 def load_default(target: str, **kwargs):

@@ -3,6 +3,8 @@
 - ``companion train --model KIND --target {cte,he} --data PATH --horizon 3
   --context-multiplier 3 --out PATH [--epochs --batch-size --lr --grad-clip --preset --seed ...]``
 - ``companion evaluate --model PATH|default:cte|default:he --data PATH --json``
+- ``companion calibrate --model PATH --data CAL.parquet --out PATH [--part test|all]``
+  (split-conformal calibration, models/calibration.py, stored in the artifact)
 """
 
 from __future__ import annotations
@@ -63,6 +65,25 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     e.add_argument("--seed", type=int, default=0)
     e.add_argument("--threads", type=int, default=None, help="torch CPU threads")
     e.set_defaults(func=_evaluate)
+
+    c = sub.add_parser(
+        "calibrate",
+        help="split-conformal calibration of a model's quantiles on data training never saw",
+    )
+    c.add_argument("--model", required=True, help="artifact path, default:cte or default:he")
+    c.add_argument("--data", required=True, help="calibration dataset (another seed)")
+    c.add_argument("--out", required=True, help="artifact to write (the model + calibration)")
+    c.add_argument(
+        "--part",
+        default="test",
+        choices=("train", "val", "test", "all"),
+        help="which part of each episode supplies the calibration windows (default test: "
+        "the same per-episode position as evaluate's scoring)",
+    )
+    c.add_argument("--samples", type=int, default=None, help="DeepAR sample paths per window")
+    c.add_argument("--seed", type=int, default=0)
+    c.add_argument("--threads", type=int, default=1, help="torch CPU threads")
+    c.set_defaults(func=_calibrate)
 
 
 def _train(args: argparse.Namespace) -> int:
@@ -155,4 +176,38 @@ def _evaluate(args: argparse.Namespace) -> int:
             f"P={v.precision:.3f} R={v.recall:.3f} F3={v.f3:.3f} lead={v.lead_time_s}s | "
             f"reactive(margin {r.margin}) F3={r.f3:.3f} lead={r.lead_time_s}s\n"
         )
+    return 0
+
+
+def _calibrate(args: argparse.Namespace) -> int:
+    import json
+    import sys
+
+    from models.artifact import load, resolve, save
+    from models.calibration import fit
+    from models.runtime import set_threads
+    from models.windowing import Part
+    from sim.dataset import load_dataset
+
+    set_threads(args.threads)
+    forecaster = load(args.model, n_samples=args.samples, seed=args.seed, calibrated=False)
+    part = None if args.part == "all" else Part(args.part)
+    dataset = load_dataset(args.data)
+    cal = fit(
+        forecaster,
+        dataset,
+        part,
+        data_info={"path": str(args.data)},
+        training_fingerprint=forecaster.meta.get("data_fingerprint"),
+    )
+    out = save(forecaster, args.out, extra=cal.to_meta_entry())
+    meta = cal.to_meta()
+    summary = {
+        "out": str(out),
+        "model": str(resolve(args.model)),
+        "calibration": meta["data"],
+        "coverage_before": meta["coverage_before"],
+        "coverage_after": meta["coverage_after"],
+    }
+    sys.stdout.write(json.dumps(summary) + "\n")
     return 0

@@ -20,6 +20,12 @@ on the validation part; persistence forecasts the current value for every step a
 ``reactive_lead_matched`` is the reactive monitor at the smallest margin whose lead time is at
 least the forecaster's (at ``alarm_quantile``), for an F3 comparison at an equal lead time.
 
+``coverage``: the empirical coverage per quantile level (share of (window, step) with
+y <= the forecast quantile): ``{"raw": {...}}``, and for a calibrated forecaster
+(models/calibration.py) also ``"calibrated"``, with ``calibration`` (its data's description)
+and ``violation_raw`` (the violation metrics before calibration; ``violation`` is always the
+forecaster as given, i.e. calibrated).
+
 ``events``: the same alarms as a pilot would see them (models/alarm_events.py): per episode's
 test part, a warning is a run of consecutive alarmed windows (no debounce, no cooldown: the raw
 forecaster, not the monitor's policy), a nominal test part one without a violation of either
@@ -35,6 +41,7 @@ import numpy as np
 
 from models.alarm_events import Timeline, alarm_event_metrics, intervals
 from models.api import Forecaster
+from models.calibration import CalibratedForecaster, coverage
 from models.metrics import ViolationMetrics, q_risk, violation_metrics
 from models.windowing import Part, WindowArrays, make_windows
 
@@ -142,6 +149,10 @@ def timelines(
     return out
 
 
+def _rounded(cov: dict[float, float]) -> dict[str, float]:
+    return {qkey(q): round(v, 6) for q, v in cov.items()}
+
+
 def _events(dataset, w: WindowArrays, warn, target: str, h: int, dt_s: float) -> dict:
     tl = timelines(dataset, w, warn, target, h, dt_s)
     return alarm_event_metrics(tl, {target: h * dt_s})[target].to_json()
@@ -183,7 +194,9 @@ def evaluate(
         n_episodes = int(len(keep))
     test = perturb(test_w, y_noise_std, seed)
     val = perturb(val_w, y_noise_std, seed + 1)
-    pred = forecaster.predict_batch(test.batch())  # (N, h, Q)
+    cal = forecaster if isinstance(forecaster, CalibratedForecaster) else None
+    raw_pred = (cal.base if cal else forecaster).predict_batch(test.batch())  # (N, h, Q)
+    pred = cal.calibration.apply(raw_pred) if cal else raw_pred
     actual = test.y_future.max(1) >= 0
     y_now, y_next = test.y_past[:, -1], test.y_future[:, 0]
     risks = {q: q_risk(test.y_future, pred[:, :, i], q) for i, q in enumerate(spec.quantiles)}
@@ -220,6 +233,20 @@ def evaluate(
         **(data_info or {}),
     }
     extra = {"reactive_lead_matched": matched.to_json(), "events": events}
+    levels = spec.quantiles
+    cov = {"raw": _rounded(coverage(test.y_future, raw_pred, levels))}
+    if cal:
+        cov["calibrated"] = _rounded(coverage(test.y_future, pred, levels))
+        extra["calibration"] = {"method": cal.calibration.method, **cal.calibration.data}
+        extra["violation_raw"] = {
+            qkey(q): violation_metrics(
+                w, actual, w, y_now, y_next, test.episode, test.origin, dt
+            ).to_json()
+            for i, q in enumerate(levels)
+            if q >= 0.5
+            for w in [raw_pred[:, :, i].max(1) >= 0]
+        }
+    extra["coverage"] = cov
     return EvalReport(
         model, data, len(test), risks, violation, baselines, ALARM_QUANTILE, y_noise_std, extra
     )
