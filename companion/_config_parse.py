@@ -268,9 +268,16 @@ def _policy(ps: _Section, base: PolicyConfig | None) -> PolicyConfig:
             "intervene_cycles": _CYCLES,
             "intervene_within_s": (0.0, None, False),
             "intervene_margin": (0.0, None, False),
+            "adapt_step": (0.0, None, False),
+            "adapt_bound": (0.0, None, False),
         },
         base,
     )
+    if policy.adapt_step > 0.0 and policy.adapt_bound <= 0.0:
+        raise ConfigError(
+            f"{ps._k('adapt_bound')}: expected a number > 0 with adapt_step "
+            f"{policy.adapt_step} > 0, found {policy.adapt_bound}"
+        )
     if policy.intervene_quantile > 0.0 and not any(
         abs(policy.intervene_quantile - lv) < 1e-9 for lv in QUANTILES
     ):

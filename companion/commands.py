@@ -27,6 +27,13 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     live.add_argument(
         "--log", dest="live_log", metavar="OUT.jsonl", help="JSONL log of every cycle"
     )
+    live.add_argument(
+        "--reset-adaptation",
+        dest="live_reset_adaptation",
+        action="store_true",
+        help="start the decision thresholds' online adaptation afresh instead of continuing "
+        "from the state kept beside --log (OUT.adaptation.json)",
+    )
     live.add_argument("--record", dest="live_record", metavar="OUT.tlog", help="record a tlog")
     live.add_argument("--mcap", dest="live_mcap", metavar="OUT.mcap", help="record raw MCAP")
     live.add_argument(
@@ -155,12 +162,34 @@ class _StopRelay:
             monitor.stop(self.reason)
 
 
+def _persist_adaptation(core, forecasters, log_path, args):
+    """Continue the adaptation from the state beside the log (unless --reset-adaptation);
+    returns the function that writes it back."""
+    from companion.adaptation_store import load_states, model_identity, save_states, state_path
+    from companion.errors import CompanionError
+
+    path = state_path(log_path)
+    ids = {req: model_identity(f) for req, f in forecasters.items()}
+    if not args.live_reset_adaptation:
+        states = load_states(path, ids)
+        try:
+            core.restore_adaptation(states)
+        except ValueError as exc:
+            raise CompanionError(
+                f"adaptation state {path}: {exc}; start afresh with --reset-adaptation"
+            ) from None
+        if states:
+            print(f"companion: adaptation continued from {path}", flush=True)
+    return lambda: save_states(path, core.adaptation_states(), ids)
+
+
 def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
     import json
     from pathlib import Path
 
     from companion.app import LiveMonitor, LiveOptions, format_cycle, load_forecasters
     from companion.config import to_yaml
+    from companion.decisions import AlertKind
 
     cfg = _load_config(args.live_config)
     if not args.live_test_forecaster:
@@ -185,15 +214,22 @@ def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
         log_path.with_suffix(".config.yaml").write_text(to_yaml(cfg))
         log = open(log_path, "w")  # noqa: SIM115 - closed below
     quiet = args.live_quiet
+    save_adaptation = None
 
     def on_cycle(result, t_ns):
         if not quiet or result.alerts or result.actions:
             print(format_cycle(result, t_ns), flush=True)
+        if save_adaptation is not None and any(
+            a.kind is AlertKind.EPISODE and "ended" in a.text for a in result.alerts
+        ):
+            save_adaptation()  # after every taxi run: a crash loses at most the current one
 
     def on_event(t_ns, kind, detail):
         print(f"t={t_ns / 1e9:7.1f}s {kind.upper()}: {detail}", flush=True)
 
     mon = LiveMonitor(cfg, forecasters, opts, log, on_cycle, on_event)
+    if args.live_log:
+        save_adaptation = _persist_adaptation(mon.core, forecasters, Path(args.live_log), args)
     print(
         "companion: models "
         + ", ".join(f"{k}={v}" for k, v in names.items())
@@ -207,6 +243,8 @@ def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
     finally:
         if log is not None:
             log.close()
+        if save_adaptation is not None:
+            save_adaptation()
     if args.live_summary:
         d = summary.to_json_dict()
         d["models"] = names

@@ -72,6 +72,11 @@ class PolicyConfig:
     intervene_cycles: int = 1
     intervene_within_s: float = 2.0  # > 0: that quantile's breach within this time (s); 0: any
     intervene_margin: float = 0.0  # > 0: also |metric| >= threshold - margin (m / deg); 0: off
+    # Online adaptation of the decision threshold (companion/adaptation.py: conformal quantile
+    # tracking): largest change per realised step and largest offset, requirement units (m /
+    # deg). adapt_step 0: off (the live coverage of the decision quantile is still measured).
+    adapt_step: float = 0.0
+    adapt_bound: float = 0.0
 
 
 @dataclass(frozen=True)

@@ -25,6 +25,7 @@ import math
 import time
 from collections.abc import Callable, Mapping
 
+from companion.adaptation import TrackerState
 from companion.config import ControlMode, MonitorConfig
 from companion.decisions import (
     ActionRequest,
@@ -219,6 +220,10 @@ class MonitorCore:
         tracker = self.tracker
         alerts: list[Alert] = []
         ev = tracker.update(state)
+        if ev is not TrackerEvent.NONE:  # a new or finished run: pending forecasts are dropped
+            for slot in self._slots:
+                if slot.tracker is not None:
+                    slot.tracker.break_run()
         if ev is TrackerEvent.STARTED:
             self.history.reset()
             alerts.append(
@@ -263,6 +268,11 @@ class MonitorCore:
                 slot.req, actual, estimated, slot.threshold, abs(actual) - slot.threshold
             )
             metrics.append(metric)
+            if slot.tracker is not None:  # score the forecasts whose steps have elapsed
+                if tracker.active and state.valid:
+                    slot.tracker.observe(t, metric.y)
+                else:
+                    slot.tracker.break_run()
             if not tracker.active:
                 fc, reason = None, NoForecastReason.NO_EPISODE
             elif not state.valid:
@@ -288,7 +298,26 @@ class MonitorCore:
             tuple(actions),
             report,
             state,
+            self.adaptation_states(),
         )
+
+    # -- adaptation of the decision thresholds (companion/adaptation.py) -------------------------
+    def adaptation_states(self) -> tuple[tuple[Requirement, TrackerState], ...]:
+        """(requirement, state) of every requirement with a usable model."""
+        return tuple((s.req, s.tracker.state()) for s in self._slots if s.tracker is not None)
+
+    def restore_adaptation(self, states: Mapping[Requirement, TrackerState]) -> None:
+        """Continue from persisted states (companion/adaptation_store.py); ValueError when one
+        does not fit its requirement's model (decision quantile, horizon)."""
+        for s in self._slots:
+            if s.tracker is not None and s.req in states:
+                s.tracker.restore(states[s.req])
+
+    def reset_adaptation(self) -> None:
+        """Forget every requirement's adaptation (offsets and counts to 0)."""
+        for s in self._slots:
+            if s.tracker is not None:
+                s.tracker.reset()
 
     def _health(self, t: int, state: FusedState | None = None):
         """Health at ``t``; ``state`` the fused state at ``t`` when the caller has it (only its
@@ -312,6 +341,12 @@ class MonitorCore:
             if e is not None and (last_error is None or e > last_error):
                 last_error = e
             misses += s.deadline_misses
+        saturated = tuple(
+            s.req.label for s in self._slots if s.tracker is not None and s.tracker.saturated
+        )
+        detail = self._mismatch_detail
+        if saturated:
+            detail = {**(detail or {}), HealthIssue.ADAPTATION_SATURATED: ",".join(saturated)}
         h = HealthInputs(
             t_ns=t,
             start_ns=self._start_ns if self._start_ns is not None else t,
@@ -331,8 +366,9 @@ class MonitorCore:
             estimator_invalid=self._est_invalid,
             fusion_resets=fu.resets,
             deadline_misses=misses,
+            adaptation_saturated=saturated,
         )
-        return self.health.evaluate(h, self._mismatch_detail)
+        return self.health.evaluate(h, detail)
 
     def _result(
         self,
@@ -345,6 +381,7 @@ class MonitorCore:
         actions,
         report: HealthReport,
         state=None,
+        adaptation=(),
     ) -> CycleResult:
         self._cycle += 1
         return CycleResult(
@@ -360,4 +397,5 @@ class MonitorCore:
             actions=actions,
             health=report,
             episode=self.tracker.info,
+            adaptation=adaptation,
         )

@@ -83,6 +83,9 @@ class HealthIssue(Enum):
     FORECASTER_ERROR = "forecaster_error"  # a forecaster raised or returned a bad shape/NaN
     SCHEMA_MISMATCH = "schema_mismatch"  # model spec does not match the live inputs
     UTC_UNKNOWN = "utc_unknown"  # no SYSTEM_TIME yet: period of day from the config fallback
+    # the online adaptation of a decision threshold is at its bound (companion/adaptation.py):
+    # this world differs from the training data more than adaptation may absorb
+    ADAPTATION_SATURATED = "adaptation_saturated"
 
 
 class PolicyState(Enum):
@@ -257,6 +260,8 @@ class CycleResult:
     health: HealthReport
     episode: EpisodeInfo
     extra: tuple[tuple[str, float], ...] = field(default=())
+    # (requirement, companion.adaptation.TrackerState): the decision threshold's adaptation
+    adaptation: tuple = field(default=())
 
     def forecast(self, requirement: Requirement) -> Forecast | None:
         for f in self.forecasts:
@@ -385,6 +390,8 @@ def _cycle_to_json(r: CycleResult, include_timing: bool) -> dict:
         if include_timing:
             d["latency_ms"] = fc.latency_ns / 1e6
         out["forecasts"][fc.requirement.value] = d
+    if r.adaptation:
+        out["adaptation"] = {req.value: st.to_json() for req, st in r.adaptation}
     if r.extra:
         out["extra"] = {k: _num(v) for k, v in r.extra}
     return out

@@ -35,6 +35,7 @@ _TEXT: dict[HealthIssue, str] = {
     HealthIssue.FORECASTER_ERROR: "forecaster failed",
     HealthIssue.SCHEMA_MISMATCH: "model/input schema mismatch",
     HealthIssue.UTC_UNKNOWN: "no UTC time, period guessed",
+    HealthIssue.ADAPTATION_SATURATED: "alarm threshold adapted to its limit",
 }
 _ORDER = tuple(HealthIssue)  # report and alert order: the Enum's
 
@@ -61,6 +62,7 @@ class HealthInputs:
     estimator_invalid: int = 0
     fusion_resets: int = 0
     deadline_misses: int = 0
+    adaptation_saturated: tuple[str, ...] = ()  # requirement labels (companion/adaptation.py)
 
 
 class HealthMonitor:
@@ -100,6 +102,8 @@ class HealthMonitor:
             out.add(HealthIssue.SCHEMA_MISMATCH)
         if h.utc_needed_unknown:
             out.add(HealthIssue.UTC_UNKNOWN)
+        if h.adaptation_saturated:
+            out.add(HealthIssue.ADAPTATION_SATURATED)
         return frozenset(out)
 
     def evaluate(self, h: HealthInputs, detail: dict[HealthIssue, str] | None = None):

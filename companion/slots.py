@@ -12,6 +12,7 @@ from collections.abc import Callable
 
 import numpy as np
 
+from companion.adaptation import QuantileTracker
 from companion.config import MonitorConfig
 from companion.decisions import Forecast, NoForecastReason, Requirement
 from companion.policy import RequirementPolicy
@@ -69,6 +70,7 @@ class RequirementSlot:
         self.deadline_misses = 0
         self.last_miss_ns: int | None = None
         self.last_error_ns: int | None = None
+        self.tracker: QuantileTracker | None = None  # the decision threshold's adaptation
         if self.forecaster is not None:
             spec = f.spec
             sch = spec.schema
@@ -82,6 +84,9 @@ class RequirementSlot:
             self.real_names = sch.static_real
             self.static_cat = np.zeros(len(sch.static_cat), dtype=np.int64)
             self.static_real = np.zeros(len(sch.static_real), dtype=np.float64)
+            self.tracker = QuantileTracker(
+                spec.horizon, spec.dt_s, pcfg.quantile, pcfg.adapt_step, pcfg.adapt_bound
+            )
 
     def set_static(self, sc: Scenario) -> None:
         """Fill the static covariates of a new taxi run (schema units: codes, m, deg)."""
@@ -127,7 +132,8 @@ class RequirementSlot:
         ):
             self.last_error_ns = t
             return None, NoForecastReason.FORECASTER_ERROR
-        tail = q[:, self.qi]
+        tail = self.tracker.adapt(q[:, self.qi])
+        self.tracker.issued(t, tail)
         # h is a handful of steps: a Python scan beats three numpy reductions here.
         tail_list = tail.tolist()
         tail_max = max(tail_list)

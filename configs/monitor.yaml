@@ -35,6 +35,9 @@ policy:
   intervene_cycles: 1         # ... for this many consecutive cycles
   intervene_within_s: 2.0     # ... with its breach within this time (s); 0 = anywhere in the horizon
   intervene_margin: 0.0       # ... and |metric| >= threshold - margin (m / deg); 0 = off
+  adapt_step: 0.0             # online adaptation of the decision threshold (conformal quantile
+                              # tracking): largest change per realised step (m / deg); 0 = off
+  adapt_bound: 0.0            # ... and largest offset from the model's forecast (m / deg)
 
 action:
   profile: ardupilot-plane    # ardupilot-rover | ardupilot-plane | px4

@@ -69,3 +69,19 @@ def test_signal_ends_the_monitor_cleanly_with_a_summary_line(tmp_path, sig):
     assert last.startswith("companion: ") and f"stopped by {sig.name}" in last, out
     assert "autopilot never heard" in last
     assert log.with_suffix(".config.yaml").exists()  # the effective config beside the log
+
+
+def test_adaptation_state_is_kept_beside_the_log_and_continued_after_a_restart(tmp_path):
+    """Rule: the decision thresholds' adaptation survives a restart (OUT.adaptation.json
+    beside the log). (Refusals and --reset-adaptation: tests/unit/test_adaptation.py.)"""
+    import json
+
+    log = tmp_path / "c.jsonl"
+    base = ("--conn", f"udpin:127.0.0.1:{free_port()}", "--test-forecaster", "--log", str(log))
+    r = _companion(*base, "--max-seconds", "1")
+    assert r.returncode == 0, r.stderr
+    state = log.with_suffix(".adaptation.json")
+    body = json.loads(state.read_text())
+    assert body["format"] == "companion-adaptation" and set(body["requirements"]) == {"cte", "he"}
+    r = _companion(*base, "--max-seconds", "1")
+    assert r.returncode == 0 and "adaptation continued" in r.stdout

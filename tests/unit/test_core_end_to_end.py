@@ -6,6 +6,7 @@ import dataclasses
 import io
 import json
 
+import numpy as np
 import pytest
 from core_synth import FakeForecaster, taxi_run, violation_time_s
 
@@ -277,3 +278,40 @@ def test_run_end_clears_an_active_warning():
         end.append(r)
     texts = [a.text for r in end for a in r.alerts]
     assert "CTE clear: run ended" in texts and "Taxi run 0 ended" in texts
+
+
+class _Low(FakeForecaster):
+    """Under-forecasts by 1 (m / deg): every realised step exceeds its upper quantiles."""
+
+    def predict(self, window):
+        return super().predict(window) - 1.0
+
+
+def test_adaptation_raises_an_under_forecasting_threshold_and_reports_saturation():
+    """Rule: with adapt_step > 0 the decision quantile's forecast is raised by the tracked
+    offsets (companion/adaptation.py) as misses accumulate, its state is in the cycle log,
+    and an offset pinned at its bound raises HEALTH adaptation_saturated; with adapt_step 0
+    the forecast is the model's and the live coverage is still measured."""
+    from companion.config import config_from_dict
+    from companion.decisions import HealthIssue
+
+    samples = taxi_run(drift_start_s=None, duration_s=40.0)
+    fc = lambda: {Requirement.CTE: _Low("cte"), Requirement.HE: FakeForecaster("he")}  # noqa: E731
+    cfg = config_from_dict({"policy": {"adapt_step": 0.2, "adapt_bound": 0.3}})
+    results = _run(MonitorCore(cfg, fc(), lambda: 0), samples)
+    last = next(r for r in reversed(results) if r.forecast(Requirement.CTE) is not None)
+    f = last.forecast(Requirement.CTE)
+    state = dict(last.adaptation)[Requirement.CTE]
+    assert state.misses > 0 and max(state.offsets) == pytest.approx(0.3)  # at the bound
+    assert (f.tail - f.quantiles[:, f.levels.index(f.q)]).min() > 0.2  # the raised threshold
+    assert HealthIssue.ADAPTATION_SATURATED in last.health.issues
+    texts = [a.text for a in _alerts(results, AlertKind.HEALTH)]
+    assert "HEALTH alarm threshold adapted to its limit CTE" in texts
+    logged = json.loads(json.dumps(last.to_json_dict()))["adaptation"]["cte"]
+    assert logged["offsets"] == pytest.approx(list(state.offsets)) and not logged["coverage"] > 0.9
+    off = _run(MonitorCore(default_config(), fc(), lambda: 0), samples)
+    g = next(r for r in reversed(off) if r.forecast(Requirement.CTE) is not None)
+    gf = g.forecast(Requirement.CTE)
+    assert np.array_equal(gf.tail, gf.quantiles[:, gf.levels.index(gf.q)])
+    gs = dict(g.adaptation)[Requirement.CTE]
+    assert gs.updates > 20 and gs.offsets == (0.0, 0.0, 0.0) and gs.coverage < 0.5
