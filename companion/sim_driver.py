@@ -148,10 +148,17 @@ def run_closed_loop(
     linger_s: float = 3.0,
     max_s: float = 400.0,
     on_cycle=None,
+    world_config=None,
+    yaw_offset_deg: float = 0.0,
+    setup_core=None,
 ) -> ClosedLoopRun:
     """Simulate one taxi run of ``seed`` with the monitor and ``config.action`` in the loop.
 
-    ``on_cycle(result)`` sees every CycleResult (e.g. to record forecasts)."""
+    ``on_cycle(result)`` sees every CycleResult (e.g. to record forecasts). A shifted test
+    world (bench/shifted_worlds.py): ``world_config`` (sim.world.WorldConfig, e.g. another
+    perception-error model), ``yaw_offset_deg`` (reported yaw minus the true track);
+    ``setup_core(core)`` runs on the new MonitorCore before the first sample (e.g. to carry
+    the adaptation state from the previous run)."""
     from companion.core import MonitorCore
     from mavlink_io import messages as m
     from mavlink_io.decode import Decoder
@@ -162,12 +169,15 @@ def run_closed_loop(
     from sim.world import TaxiWorld
 
     scenario = scenario or sample_scenarios(1, seed)[0]
-    world = TaxiWorld([scenario], seed=seed, indices=[0])
+    world = TaxiWorld([scenario], seed=seed, indices=[0], config=world_config)
     tel = TelemetryBuilder(world, config.mavlink.estimator)
+    tel.yaw_offset_rad = math.radians(yaw_offset_deg)
     info = profile_info(config.action.profile)
     enc = Encoder(1, 1)
     decoder = Decoder(config.mavlink.estimator)
     core = MonitorCore(config, forecasters)
+    if setup_core is not None:
+        setup_core(core)
     ap = _SimAutopilot(world, info, pilot_reaction_s)
     transport = RecordingTransport(ap)
     disp = ActionDispatcher(
@@ -287,16 +297,17 @@ def world_outcome(
     pilot_reaction_s: float = 1.0,
     linger_s: float = 3.0,
     max_s: float = 400.0,
+    world_config=None,
 ) -> tuple[float | None, float | None, float, float]:
     """The world alone with the autopilot's reaction to one accepted command at ``action_t_s``
     (simulated s, a control-cycle time), stepped exactly as :func:`run_closed_loop` steps it:
     ``action`` "hold"/"disarm" brakes from the next step, "manual" hands over to the pilot
     ``pilot_reaction_s`` later; None: no action. Returns (first cte violation s, first he
     violation s, max |cte| m, duration s). Lets a policy sweep evaluate many alarm timings
-    without re-running the monitor."""
+    without re-running the monitor. ``world_config``: as :func:`run_closed_loop`'s."""
     from sim.world import TaxiWorld
 
-    world = TaxiWorld([scenario], seed=seed, indices=[0])
+    world = TaxiWorld([scenario], seed=seed, indices=[0], config=world_config)
     fc_v = fh_v = stopped_s = ended_s = pilot_at = None
     max_c = abs(float(world.cte_m[0]))
     acted = action is None or action_t_s is None

@@ -74,6 +74,9 @@ class TelemetryBuilder:
         self._prev_he = float(world.he_rad[0])
         self._prev_t = world.t_s
         self.yaw_rate = 0.0
+        # Reported yaw minus the true track (rad, clockwise): a misaligned compass/EKF yaw or a
+        # crab; position and velocity stay on the true track (a shifted test world).
+        self.yaw_offset_rad = 0.0
 
     def after_step(self) -> None:
         """Update derived rates once per world step."""
@@ -102,10 +105,12 @@ class TelemetryBuilder:
         w = self.world
         lat, lon, hdg, vn, ve = self._pos()
         alt_mm = int(round(w.runway.elevation_m * 1000))
-        hdg_cdeg = int(round(math.degrees(hdg) * 100)) % 36000
+        hdg_cdeg = int(round(math.degrees(hdg) * 100)) % 36000  # the track (GPS course)
+        yaw = hdg + self.yaw_offset_rad  # what the yaw fields report
+        yaw_cdeg = int(round(math.degrees(yaw) * 100)) % 36000
         if msg_id == MSG_GLOBAL_POSITION_INT:
             if not gps_ok:  # ArduPilot without a position estimate
-                return m.GlobalPositionInt(self.boot_ms(), 0, 0, 0, 0, 0, 0, 0, hdg_cdeg)
+                return m.GlobalPositionInt(self.boot_ms(), 0, 0, 0, 0, 0, 0, 0, yaw_cdeg)
             return m.GlobalPositionInt(
                 self.boot_ms(),
                 int(round(lat * 1e7)),
@@ -115,15 +120,15 @@ class TelemetryBuilder:
                 int(round(vn * 100)),
                 int(round(ve * 100)),
                 0,
-                hdg_cdeg,
+                yaw_cdeg,
             )
         if msg_id == MSG_ATTITUDE:
-            yaw = math.remainder(hdg, 2 * math.pi)
+            yaw = math.remainder(yaw, 2 * math.pi)
             return m.AttitudeMsg(self.boot_ms(), 0.0, 0.0, yaw, 0.0, 0.0, self.yaw_rate)
         if msg_id == MSG_VFR_HUD:
             v = float(w.speed_mps[0])
             thr = 0 if w.brake[0] else int(min(max(float(w.accel_cmd_mps2[0]), 0.0) * 50, 100))
-            heading = int(round(math.degrees(hdg))) % 360
+            heading = int(round(math.degrees(yaw))) % 360
             return m.VfrHud(v, v, heading, thr, w.runway.elevation_m, 0.0)
         if msg_id == MSG_GPS_RAW_INT:
             v = float(w.speed_mps[0])
