@@ -3,7 +3,7 @@ world differs from training, and does it do no harm where it does not?
 
     python -m bench.shifted_worlds --json [--scenarios 20] [--seed0 90000] [--worlds a,b]
 
-Worlds (the simulator, companion/sim_driver.py, with one thing changed from the training
+Worlds (the simulator, harness/sim_driver.py, with one thing changed from the training
 world):
 
 - ``nominal``: the training world;
@@ -111,7 +111,7 @@ def run_arm(world: str, cfg, forecasters, scen, seed0: int, warmup_s: float, pro
     """One arm: every scenario in turn, the adaptation state carried along."""
     from bench.closed_loop import timeline, wilson_ci95
     from companion.decisions import Requirement
-    from companion.sim_driver import run_closed_loop, world_outcome
+    from harness.sim_driver import run_closed_loop, world_outcome
     from models.alarm_events import alarm_event_metrics
 
     wc, yaw, _period = world_setup(world)

@@ -185,9 +185,9 @@ def _calibrate(args: argparse.Namespace) -> int:
 
     from models.artifact import load, resolve, save
     from models.calibration import fit
+    from models.dataset import load_dataset
     from models.runtime import set_threads
     from models.windowing import Part
-    from sim.dataset import load_dataset
 
     set_threads(args.threads)
     forecaster = load(args.model, n_samples=args.samples, seed=args.seed, calibrated=False)

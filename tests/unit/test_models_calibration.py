@@ -150,9 +150,9 @@ def test_evaluate_reports_coverage_before_and_after_and_both_violation_metrics()
 def test_calibrate_command_writes_the_calibrated_artifact_and_refuses_training_data(
     tmp_path, capsys
 ):
-    from companion.cli import main
+    from cli.main import main
+    from models.dataset import save_dataset
     from models.windowing import fingerprint
-    from sim.dataset import save_dataset
 
     cal_path, train_path = tmp_path / "cal.parquet", tmp_path / "train.parquet"
     save_dataset(CAL, cal_path)
