@@ -268,9 +268,16 @@ def _policy(ps: _Section, base: PolicyConfig | None) -> PolicyConfig:
             "intervene_cycles": _CYCLES,
             "intervene_within_s": (0.0, None, False),
             "intervene_margin": (0.0, None, False),
+            "adapt_step": (0.0, None, False),
+            "adapt_bound": (0.0, None, False),
         },
         base,
     )
+    if policy.adapt_step > 0.0 and policy.adapt_bound <= 0.0:
+        raise ConfigError(
+            f"{ps._k('adapt_bound')}: expected a number > 0 with adapt_step "
+            f"{policy.adapt_step} > 0, found {policy.adapt_bound}"
+        )
     if policy.intervene_quantile > 0.0 and not any(
         abs(policy.intervene_quantile - lv) < 1e-9 for lv in QUANTILES
     ):
@@ -392,6 +399,15 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
             raise ConfigError(
                 f"mavlink.signing_key: expected an existing key file, found {key_raw!r}"
             )
+    sysid = None
+    if m.raw("autopilot_sysid", None) is not None:
+        sysid = m.integer("autopilot_sysid", None, 1, 255)
+    follow = m.boolean("follow_new_autopilot", False)
+    if follow and sysid is not None:
+        raise ConfigError(
+            f"mavlink.follow_new_autopilot: true contradicts autopilot_sysid: {sysid} "
+            "(a pinned autopilot is never left); expected one of the two"
+        )
     est = _estimator(m.section("estimator"))
     m.finish()
     top.finish()
@@ -406,6 +422,6 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
         fusion=fusion,
         tracker=tracker,
         scenario=ScenarioConfig(cloud, period, fallback),
-        mavlink=MavlinkConfig(comp, key, est),
+        mavlink=MavlinkConfig(comp, key, est, sysid, follow),
         source=str(path),
     )

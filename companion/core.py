@@ -25,6 +25,7 @@ import math
 import time
 from collections.abc import Callable, Mapping
 
+from companion.adaptation import TrackerState
 from companion.config import ControlMode, MonitorConfig
 from companion.decisions import (
     ActionRequest,
@@ -146,6 +147,7 @@ class MonitorCore:
             self.last_vehicle = sample
         elif name == "GpsStatus":
             self.last_gps = sample
+            self.fusion.on_gps_fix(t, sample.fix_type)
         elif name == "EkfStatus":
             self.last_ekf = sample
         return None
@@ -219,6 +221,10 @@ class MonitorCore:
         tracker = self.tracker
         alerts: list[Alert] = []
         ev = tracker.update(state)
+        if ev is not TrackerEvent.NONE:  # a new or finished run: pending forecasts are dropped
+            for slot in self._slots:
+                if slot.tracker is not None:
+                    slot.tracker.break_run()
         if ev is TrackerEvent.STARTED:
             self.history.reset()
             alerts.append(
@@ -263,6 +269,11 @@ class MonitorCore:
                 slot.req, actual, estimated, slot.threshold, abs(actual) - slot.threshold
             )
             metrics.append(metric)
+            if slot.tracker is not None:  # score the forecasts whose steps have elapsed
+                if tracker.active and state.valid:
+                    slot.tracker.observe(t, metric.y)
+                else:
+                    slot.tracker.break_run()
             if not tracker.active:
                 fc, reason = None, NoForecastReason.NO_EPISODE
             elif not state.valid:
@@ -288,7 +299,26 @@ class MonitorCore:
             tuple(actions),
             report,
             state,
+            self.adaptation_states(),
         )
+
+    # -- adaptation of the decision thresholds (companion/adaptation.py) -------------------------
+    def adaptation_states(self) -> tuple[tuple[Requirement, TrackerState], ...]:
+        """(requirement, state) of every requirement with a usable model."""
+        return tuple((s.req, s.tracker.state()) for s in self._slots if s.tracker is not None)
+
+    def restore_adaptation(self, states: Mapping[Requirement, TrackerState]) -> None:
+        """Continue from persisted states (companion/adaptation_store.py); ValueError when one
+        does not fit its requirement's model (decision quantile, horizon)."""
+        for s in self._slots:
+            if s.tracker is not None and s.req in states:
+                s.tracker.restore(states[s.req])
+
+    def reset_adaptation(self) -> None:
+        """Forget every requirement's adaptation (offsets and counts to 0)."""
+        for s in self._slots:
+            if s.tracker is not None:
+                s.tracker.reset()
 
     def _health(self, t: int, state: FusedState | None = None):
         """Health at ``t``; ``state`` the fused state at ``t`` when the caller has it (only its
@@ -312,10 +342,18 @@ class MonitorCore:
             if e is not None and (last_error is None or e > last_error):
                 last_error = e
             misses += s.deadline_misses
+        saturated = tuple(
+            s.req.label for s in self._slots if s.tracker is not None and s.tracker.saturated
+        )
+        detail = self._mismatch_detail
+        if saturated:
+            detail = {**(detail or {}), HealthIssue.ADAPTATION_SATURATED: ",".join(saturated)}
         h = HealthInputs(
             t_ns=t,
             start_ns=self._start_ns if self._start_ns is not None else t,
-            last_fix_ns=fu.last_rx_ns,
+            # Until the first position, staleness counts from start, or from the GPS fix when
+            # the autopilot started without one (no position was to be expected before it).
+            last_fix_ns=fu.last_rx_ns if fu.last_rx_ns is not None else fu.fix_acquired_ns,
             last_estimator_ns=self._est.t_ns if self._est is not None else None,
             last_estimator_invalid_ns=self._last_est_invalid_ns,
             last_fusion_reset_ns=fu.last_reset_ns,
@@ -327,12 +365,14 @@ class MonitorCore:
             utc_needed_unknown=self._utc_needed(),
             all_requirements_unusable=self._all_unusable,
             fused_valid=valid,
+            gps_acquiring=fu.gps_fix is False and fu.last_rx_ns is None,
             gps_rejected=fu.rejected,
             estimator_invalid=self._est_invalid,
             fusion_resets=fu.resets,
             deadline_misses=misses,
+            adaptation_saturated=saturated,
         )
-        return self.health.evaluate(h, self._mismatch_detail)
+        return self.health.evaluate(h, detail)
 
     def _result(
         self,
@@ -345,6 +385,7 @@ class MonitorCore:
         actions,
         report: HealthReport,
         state=None,
+        adaptation=(),
     ) -> CycleResult:
         self._cycle += 1
         return CycleResult(
@@ -360,4 +401,5 @@ class MonitorCore:
             actions=actions,
             health=report,
             episode=self.tracker.info,
+            adaptation=adaptation,
         )

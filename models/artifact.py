@@ -109,8 +109,14 @@ def save(forecaster, path: str | Path, extra: dict | None = None) -> Path:
     ``normalizer``, ``params``, ``meta`` and ``state``, the weights as NumPy arrays by
     state-dict name) to ``path`` (by convention ``.npz``); returns the path.
 
-    ``extra`` is merged into the metadata (e.g. training time, dataset seed, calibration).
+    ``extra`` is merged into the metadata (e.g. training time, dataset seed, calibration). A
+    ``models.calibration.CalibratedForecaster`` is saved as its base with its calibration.
     """
+    from models.calibration import CalibratedForecaster
+
+    if isinstance(forecaster, CalibratedForecaster):
+        extra = {**forecaster.calibration.to_meta_entry(), **(extra or {})}
+        forecaster = forecaster.base
     state = {k: np.ascontiguousarray(v) for k, v in forecaster.state.items()}
     return write(path, _meta_for(forecaster, state, extra), state)
 
@@ -239,8 +245,11 @@ def load(
     optimised: bool = True,
     n_samples: int | None = None,
     seed: int = 0,
+    calibrated: bool = True,
 ):
-    """Read an artifact and return a ready ``NumpyForecaster`` (no torch).
+    """Read an artifact and return a ready ``NumpyForecaster`` (no torch), wrapped in a
+    ``models.calibration.CalibratedForecaster`` when the artifact carries a calibration and
+    ``calibrated``.
 
     ``schema``: if given, the artifact's feature schema must equal it. ``n_samples`` overrides
     DeepAR's sample paths per window. Raises ArtifactError on any problem: the weights must be
@@ -284,7 +293,21 @@ def load(
     fc.reseed()
     if optimised:
         fc.use_optimised()
-    return fc
+    return _calibrated(fc, meta, p) if calibrated else fc
+
+
+def _calibrated(fc, meta: dict, p: Path):
+    """``fc`` with the split-conformal calibration stored in ``meta`` (models/calibration.py)
+    applied, or ``fc`` itself when the artifact has none."""
+    from models.calibration import META_KEY, CalibratedForecaster, Calibration
+    from models.errors import ModelError
+
+    if META_KEY not in meta:
+        return fc
+    try:
+        return CalibratedForecaster(fc, Calibration.from_meta(meta[META_KEY], fc.spec))
+    except ModelError as exc:
+        raise ArtifactError(f"{p}: {exc}") from None
 
 
 def load_default(target: str, **kwargs):
@@ -294,9 +317,12 @@ def load_default(target: str, **kwargs):
     return load(f"default:{target}", **kwargs)
 
 
-def load_torch(path: str | Path, *, n_samples: int | None = None, seed: int = 0):
+def load_torch(
+    path: str | Path, *, n_samples: int | None = None, seed: int = 0, calibrated: bool = False
+):
     """The artifact as a ``models.runtime.TorchForecaster`` (needs torch): the torch module
-    with these weights, for training-side work and for comparing against torch."""
+    with these weights, for training-side work and for comparing against torch (raw
+    quantiles unless ``calibrated``)."""
     import torch
 
     from models.registry import build_module
@@ -312,9 +338,10 @@ def load_torch(path: str | Path, *, n_samples: int | None = None, seed: int = 0)
         raise ArtifactError(
             f"{p}: weights do not fit a {spec.kind} model ({_first_line(exc)})"
         ) from None
-    return TorchForecaster(
+    fc = TorchForecaster(
         module, spec, normalizer, n_samples=n_samples, seed=seed, meta=meta, params=params
     )
+    return _calibrated(fc, meta, p) if calibrated else fc
 
 
 def convert(src: str | Path, dst: str | Path) -> Path:

@@ -43,11 +43,11 @@ def _batch(schema):
 @pytest.mark.parametrize("kind", KINDS)
 def test_save_load_round_trip_keeps_weights_metadata_and_outputs(kind, tmp_path):
     fc = _forecaster(kind)
-    path = save(fc, tmp_path / f"{kind}.npz", extra={"calibration": {"q": 0.995}})
+    path = save(fc, tmp_path / f"{kind}.npz", extra={"trained_by": {"who": "test"}})
     back = load(path, n_samples=400)
     assert isinstance(back, NumpyForecaster)
     assert back.spec == fc.spec and back.normalizer == fc.normalizer and back.params == fc.params
-    assert back.meta["calibration"] == {"q": 0.995}
+    assert back.meta["trained_by"] == {"who": "test"}
     assert back.meta["weights_sha256"] == artifact.weights_digest(fc.state)
     for name, value in fc.state.items():
         assert np.array_equal(back.state[name], value) and back.state[name].dtype == value.dtype
