@@ -119,11 +119,12 @@ def _ours(kind: str, n: int) -> dict:
     load_s = None
     if kind == "tft_default_cte":
         from models import load_default
+        from models.artifact import load_torch
 
         t0 = time.perf_counter()
-        fc = load_default("cte")
+        fc = load_default("cte")  # what the monitor runs: NumPy, no torch
         load_s = time.perf_counter() - t0
-        module, kind, schema = fc.module, "tft", fc.spec.schema
+        module, kind, schema = load_torch("default:cte").module, "tft", fc.spec.schema
     else:
         spec = ForecastSpec(kind, "cte", H, K // H, 1.0, QUANTILES, schema)
         params = PRESETS[kind]["paper"]

@@ -4,9 +4,11 @@ and evaluation (the monitor runs models.inference.NumpyForecaster, without torch
 The optimised path is TorchScript (traced, frozen) for MQ-CNN, Seq2Seq and DeepAR, and the NumPy
 forecaster (models.inference: the TFT engine, checked against the plain NumPy path in float64)
 for the TFT, whose static contexts are computed once per episode. A traced module is checked
-against eager mode in float64 when it is built (trace the float64 copy, compare, then trace
-the float32 module: the verdict does not depend on this machine's float32 rounding); if the
-check fails the forecaster runs eager and says so in one line (logger ``models``).
+against eager mode when it is built, within ``TRACE_TOL`` relative to 1 + |eager|: four times
+the float32 rounding bound of these models at the study's sizes or more (tests/unit/
+test_models_numpy.py checks that margin), a thousandth of what a wrongly traced graph moves.
+If the check fails the forecaster runs eager and says so in one line (logger ``models``):
+never a refused model, never a wrong graph.
 
 Inference runs under ``torch.inference_mode``; the single-window path writes into preallocated
 input tensors so the live loop does not allocate per tick beyond the returned array.
@@ -14,7 +16,6 @@ input tensors so the live loop does not allocate per tick beyond the returned ar
 
 from __future__ import annotations
 
-import copy
 import logging
 import warnings
 
@@ -23,11 +24,13 @@ import torch
 from torch import nn
 
 from models.api import ForecastSpec, Window, WindowBatch
-from models.inference import CHECK_TOL, MAX_SAMPLE_ROWS, NumpyForecaster
+from models.inference import MAX_SAMPLE_ROWS, NumpyForecaster
 from models.threads import set_threads  # noqa: F401 - torch's pool too, once torch is loaded
 from models.windowing import Normalizer
 
 log = logging.getLogger("models")
+# |traced - eager| allowed when a TorchScript module is built, relative to 1 + |eager|
+TRACE_TOL = 1e-3
 
 
 class TorchForecaster:
@@ -134,13 +137,12 @@ class TorchForecaster:
         return tuple(inputs[name] for name in self._names)
 
     def _trace(self):
-        """Trace and freeze the module, checked against eager mode first in float64.
+        """Trace and freeze the module; the result is checked against eager mode once.
 
         ``check_trace`` (torch's own check) re-traces every method and compares graphs: about
-        90 % of a ~2 s load. One comparison of outputs on example inputs is the check that
-        matters: the traced float64 copy equals eager float64 within ``CHECK_TOL`` (relative
-        to 1 + |eager|); float64 rounding is ~1e-15 of that, a wrong graph far more. On a
-        failure: eager mode, and one line saying so (never a refused model).
+        90 % of a ~2 s load. One comparison of outputs on the example inputs is the check that
+        matters (traced == eager within ``TRACE_TOL``, relative to 1 + |eager|) and costs
+        milliseconds. On a failure: eager mode, and one line saying so.
         """
         from models.layers import dummy_inputs
 
@@ -148,21 +150,18 @@ class TorchForecaster:
         if self._stochastic:
             descs = self.module.describe_inputs(self.n_samples)
         example = dummy_inputs(descs, 2)
-        ex64 = tuple(x.double() if x.is_floating_point() else x for x in example)
-        m64 = copy.deepcopy(self.module).double()
         with torch.inference_mode(), warnings.catch_warnings():
             # shape checks inside nn.RNN are constant for fixed feature sizes; not a problem
             warnings.simplefilter("ignore", torch.jit.TracerWarning)
             warnings.simplefilter("ignore", DeprecationWarning)  # trace: still the right tool here
             try:
-                want = m64(*ex64)
-                got = torch.jit.freeze(torch.jit.trace(m64, ex64, check_trace=False))(*ex64)
-                err = float(((got - want).abs() / (1.0 + want.abs())).max())
                 frozen = torch.jit.freeze(torch.jit.trace(self.module, example, check_trace=False))
+                want = self.module(*example)
+                err = float(((frozen(*example) - want).abs() / (1.0 + want.abs())).max())
             except Exception as exc:  # noqa: BLE001 - any failure to trace: run eager
                 err, frozen = exc, None
-        if frozen is None or not err <= CHECK_TOL:
-            what = f"differs from eager by {err:.3g} in float64" if frozen else f"failed ({err})"
+        if frozen is None or not err <= TRACE_TOL:
+            what = f"differs from eager by {err:.3g}" if frozen else f"failed ({err})"
             self.note = f"optimised {self.kind} {what}; running eager"
             log.warning("%s", self.note)
             return None

@@ -214,6 +214,24 @@ def test_the_fallback_line_reaches_stderr_without_any_logging_set_up(tmp_path):
     assert len(lines) == 1 and "running the plain path" in lines[0] and "tft_he" in lines[0]
 
 
+@pytest.mark.parametrize("kind", ["mqcnn", "seq2seq", "deepar"])
+def test_the_trace_check_tolerance_is_above_float32_rounding_at_the_paper_sizes(kind):
+    """Rule: TRACE_TOL (models/runtime.py) exceeds twice LAMBDA sigma, relative to 1 + |out|,
+    at the study's sizes with trained-looking weights: a good trace always passes."""
+    from models.config import PRESETS
+    from models.runtime import TRACE_TOL
+
+    torch.manual_seed(0)
+    dims = ModelDims(9, 3, QUANTILES, 2, (3, 4), 2)
+    module = build_module(kind, dims, PRESETS[kind]["paper"]).eval()
+    with torch.no_grad():
+        for prm in module.parameters():
+            prm.add_(torch.randn_like(prm) * 0.1)
+    descs = module.describe_inputs(16) if kind == "deepar" else module.describe_inputs()
+    exact, sigma = float64_and_sigma(module, *dummy_inputs(descs, 1, seed=1), params=False)
+    assert (2 * LAMBDA * sigma / (1 + np.abs(exact))).max() <= TRACE_TOL / 4
+
+
 def test_a_failed_trace_check_runs_eager_and_says_so(monkeypatch, caplog):
     def broken(*a, **k):
         raise RuntimeError("trace broke")
