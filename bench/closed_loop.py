@@ -154,7 +154,6 @@ def evaluate(
     stepping, tested equal). ``recordings`` (a list) receives the policy inputs per scenario
     for bench.policy_sweep."""
     from bench.policy_sweep import record
-    from companion.decisions import Requirement
     from harness.sim_driver import run_closed_loop, world_outcome
 
     scen = scenarios_for(n, seed0, start_limit)
@@ -177,6 +176,21 @@ def evaluate(
             t_a = off.outcomes[0].t_ns / 1e9
             on = _WorldOnly(*world_outcome(seed, scen[i], action, t_a)[:2])
         rows.append((seed, off, on))
+    horizons = {r.value: f.spec.horizon * f.spec.dt_s for r, f in forecasters.items()}
+    return summarize(rows, horizons, min_forecastable_s)
+
+
+def summarize(rows, horizons: dict[str, float], min_forecastable_s: float) -> dict:
+    """The headline numbers from simulated outcomes (pure: tests give hand-made ones).
+
+    ``rows``: (seed, off, on) per scenario; ``off`` the warnings-only run (a
+    harness.sim_driver.ClosedLoopRun), ``on`` the enabled arm's outcome (anything with
+    ``first_violation_s(req)``, ``first_cte_violation_s`` and ``first_he_violation_s``) or
+    None when no action was requested (then the enabled arm is the disabled one).
+    ``horizons``: forecast horizon (s) per requirement value, for the event metrics.
+    Definitions in the module docstring."""
+    from companion.decisions import Requirement
+
     out: dict = {}
     for req in (Requirement.CTE, Requirement.HE):
         at_start = preventable = prevented = detected = 0
@@ -237,7 +251,6 @@ def evaluate(
     out["nominal"]["false_interventions_by_requirement"] = by_req
     from models.alarm_events import alarm_event_metrics
 
-    horizons = {r.value: f.spec.horizon * f.spec.dt_s for r, f in forecasters.items()}
     ev = alarm_event_metrics([timeline(off) for _s, off, _on in rows], horizons)
     out["events"] = {r: m.to_json() for r, m in ev.items()}
     out["interventions_total"] = all_int

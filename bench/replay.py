@@ -2,12 +2,15 @@
 
     python -m bench.replay --json
 
-Prints one JSON object: ``wall_s`` (replay of the file: parse + decode + core + forecasts,
+``--speed X`` adds a replay paced at X times real time and the factor it reached (the timing
+goal the unit tests leave to this benchmark). Prints one JSON object: ``wall_s`` (replay of the file: parse + decode + core + forecasts,
 best of ``--repeat``; model loading is excluded and reported as ``model_load_s``), ``realtime_factor`` (log seconds per wall second), the same on CPU time
 (``cpu_s``, ``realtime_factor_cpu``) with the load average, the log's size, how
 many samples/cycles/forecasts ran, the split of the time (parse+decode alone), and which
-forecasters were used per requirement (``model_sources``: the shipped TFT default when
-``models.load("default:<r>")`` loads, else the test-only analytic trend forecaster).
+forecasters were used per requirement (``model_sources``: the shipped TFT defaults, or
+``--model`` artifacts). A shipped model that does not load is an error (one line, status 2),
+never a silent switch to another forecaster: the analytic test forecaster runs only when
+asked for with ``--test-forecaster``, and the JSON says so.
 """
 
 from __future__ import annotations
@@ -22,8 +25,9 @@ import time
 from pathlib import Path
 
 
-def _forecasters(model_args):
-    """(forecasters, {req: source}) where source says what each requirement runs."""
+def _forecasters(model_args, test_forecaster: bool = False):
+    """(forecasters, {req: source}) where source says what each requirement runs. A failing
+    load raises (models.errors.ModelError: one line on stderr)."""
     from companion.config import default_config
     from companion.decisions import Requirement
     from replay.run import load_forecasters, load_model
@@ -31,15 +35,10 @@ def _forecasters(model_args):
     if model_args:
         fc = load_forecasters(default_config(), model_args)
         return fc, {r.value: "--model" for r in fc}
-    fc, src = {}, {}
-    for req in (Requirement.CTE, Requirement.HE):
-        try:
-            fc[req] = load_model(f"default:{req.value}")
-            src[req.value] = "shipped default"
-        except Exception as exc:  # noqa: BLE001 - no shipped default yet: say so in the JSON
-            fc[req] = load_model(f"analytic:{req.value}")
-            src[req.value] = f"analytic (no default: {type(exc).__name__})"
-    return fc, src
+    kind = "analytic" if test_forecaster else "default"
+    fc = {req: load_model(f"{kind}:{req.value}") for req in (Requirement.CTE, Requirement.HE)}
+    what = "analytic trend (--test-forecaster, plumbing only)" if test_forecaster else None
+    return fc, {r.value: what or "shipped default" for r in fc}
 
 
 def main(argv=None) -> int:
@@ -51,7 +50,31 @@ def main(argv=None) -> int:
     ap.add_argument(
         "--model", action="append", help="model artifacts instead of the shipped defaults"
     )
+    ap.add_argument(
+        "--test-forecaster",
+        action="store_true",
+        help="the analytic test forecaster instead of the shipped models (plumbing only)",
+    )
+    ap.add_argument(
+        "--speed",
+        type=float,
+        default=None,
+        metavar="X",
+        help="also replay paced at X times real time and report the factor reached "
+        "(goal: within 5 %% of X)",
+    )
     args = ap.parse_args(argv)
+    t_load = time.perf_counter()
+    from models.errors import ModelError
+
+    try:
+        forecasters, sources = _forecasters(args.model, args.test_forecaster)
+    except ModelError as exc:
+        import sys
+
+        sys.stderr.write(f"bench.replay: error: {exc}\n")
+        return 2
+    model_load_s = time.perf_counter() - t_load
 
     import torch
 
@@ -64,9 +87,6 @@ def main(argv=None) -> int:
     from replay.synth import VIOLATING, synth_packets, write_tlog
 
     cfg = default_config()
-    t_load = time.perf_counter()
-    forecasters, sources = _forecasters(args.model)
-    model_load_s = time.perf_counter() - t_load
     with tempfile.TemporaryDirectory() as d:
         log = Path(d) / "bench.tlog"
         scenario, seed, index = VIOLATING
@@ -112,6 +132,16 @@ def main(argv=None) -> int:
                 drive(core, samples)
                 best = min(best, time.process_time() - c0)
             split[name] = best
+        paced = None
+        if args.speed:
+            p = replay_file(log, cfg, forecasters, speed=args.speed)
+            got = p.log_duration_s / p.wall_s
+            paced = {
+                "speed": args.speed,
+                "realtime_factor": got,
+                "relative_error": got / args.speed - 1.0,
+                "within_5_percent": abs(got / args.speed - 1.0) <= 0.05,
+            }
     wall = min(walls)
     out = {
         "bench": "replay",
@@ -140,6 +170,7 @@ def main(argv=None) -> int:
             "core_without_models": split["core_cpu_s"],
             "models": split["core_and_models_cpu_s"] - split["core_cpu_s"],
         },
+        "paced": paced,
         "batched_forecasts": False,
         "models": {r.value: f.spec.kind for r, f in forecasters.items()},
         "model_files": args.model,

@@ -27,12 +27,12 @@ from companion.config import (
     StopAction,
     TrackerConfig,
     allowed_actions,
+    quantile_level,
 )
 from companion.decisions import Requirement
 from companion.errors import ConfigError
 from companion.scenario import CloudCover, PeriodOfDay
 from geometry import KMWH_04, Runway
-from models.api import QUANTILES
 
 _MISSING = object()
 _COMPONENT_IDS = (191, 192, 193, 194)  # MAV_COMP_ID_ONBOARD_COMPUTER .. 4
@@ -278,17 +278,9 @@ def _policy(ps: _Section, base: PolicyConfig | None) -> PolicyConfig:
             f"{ps._k('adapt_bound')}: expected a number > 0 with adapt_step "
             f"{policy.adapt_step} > 0, found {policy.adapt_bound}"
         )
-    if policy.intervene_quantile > 0.0 and not any(
-        abs(policy.intervene_quantile - lv) < 1e-9 for lv in QUANTILES
-    ):
-        raise ConfigError(
-            f"{ps._k('intervene_quantile')}: expected 0 (off) or one of {list(QUANTILES)}, "
-            f"found {policy.intervene_quantile}"
-        )
-    if policy.quantile >= 1.0:
-        raise ConfigError(
-            f"{ps._k('quantile')}: expected a level in (0.5, 1), found {policy.quantile}"
-        )
+    if policy.intervene_quantile > 0.0:  # 0: the stricter rule is off
+        quantile_level(policy.intervene_quantile, ps._k("intervene_quantile"))
+    quantile_level(policy.quantile, ps._k("quantile"))
     return policy
 
 

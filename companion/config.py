@@ -39,6 +39,22 @@ DEFAULT_ACTION: dict[AutopilotProfile, StopAction] = {
 }
 
 
+def quantile_level(value: float, key: str, levels=None) -> float:
+    """``value`` when it is one of the quantile levels the forecasters give (``levels``,
+    default models.api.QUANTILES: every model trained here forecasts those); otherwise a
+    ConfigError in one line naming them. A decision on another level would find no forecast
+    to read: every requirement would be disabled without a word. One check for every decision
+    quantile (the top-level policy, a requirement's own, ``replay --quantile``)."""
+    if levels is None:
+        from models.api import QUANTILES as levels
+    for level in levels:
+        if abs(value - level) < 1e-9:
+            return level
+    raise ConfigError(
+        f"{key}: expected one of the models' quantile levels {list(levels)}, found {value!r}"
+    )
+
+
 def allowed_actions(profile: AutopilotProfile) -> tuple[StopAction, ...]:
     """The stop actions ``profile`` supports (mavlink_io.profiles.PROFILES)."""
     return PROFILES[profile].actions

@@ -61,13 +61,17 @@ def drive(
     samples: Iterable[Sample],
     on_sample: Callable[[Sample], None] | None = None,
     speed: float | None = None,
+    clock: Callable[[], float] = time.perf_counter,
+    sleep: Callable[[float], None] = time.sleep,
 ) -> list[CycleResult]:
     """Feed ``samples`` to ``core`` the way the live loop does; returns every CycleResult.
 
     The live loop (companion.app) decodes and feeds what one receive call returned, then polls
     the core at that time. A log keeps the receive time of every packet, so here the samples
     that share one log time are fed, then ``poll(t)`` runs; a log stamped per packet gives a
-    feed and a poll per packet. ``speed``: None = as fast as possible; X > 0 = X times real time.
+    feed and a poll per packet. ``speed``: None = as fast as possible; X > 0 = X times real time:
+    a sample is fed once ``clock()`` (s) is (its log time - the first) / speed past the start,
+    ``sleep`` waiting for it (tests inject both).
     """
     if speed is not None and not speed > 0:
         raise ReplayError(f"--speed {speed}: expected a positive real-time factor")
@@ -75,7 +79,7 @@ def drive(
     append = cycles.append
     poll, feed = core.poll, core.feed
     t0_log: int | None = None
-    t0_wall = time.perf_counter()
+    t0_wall = clock()
     prev: int | None = None
     for s in samples:
         t = s.t_ns
@@ -87,9 +91,9 @@ def drive(
         if speed is not None:
             if t0_log is None:
                 t0_log = t
-            ahead = (t - t0_log) / 1e9 / speed - (time.perf_counter() - t0_wall)
+            ahead = (t - t0_log) / 1e9 / speed - (clock() - t0_wall)
             if ahead > 0:
-                time.sleep(ahead)
+                sleep(ahead)
         if on_sample is not None:
             on_sample(s)
         r = feed(s)

@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import math
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 
@@ -24,8 +23,9 @@ def replay_config(path: str | None, quantile: float | None) -> MonitorConfig:
     """The effective config: the YAML (or defaults) with the command-line overrides applied."""
     cfg = load_config(path) if path else default_config()
     if quantile is not None:
-        if not (isinstance(quantile, float) and math.isfinite(quantile) and 0 < quantile < 1):
-            raise ReplayError(f"--quantile {quantile}: expected a number in (0, 1)")
+        from companion.config import quantile_level
+
+        quantile = quantile_level(quantile, "--quantile")  # ConfigError: one line, status 2
         own = {  # --quantile is every requirement's decision quantile
             r.value: dataclasses.replace(
                 cfg.requirement(r),
@@ -80,6 +80,11 @@ def load_forecasters(
     for req in cfg.enabled_requirements:
         if req not in out:
             out[req] = load_model(cfg.requirement(req).model)
+    from companion.config import quantile_level
+
+    for req, f in out.items():  # a model with other levels: refused here, not disabled quietly
+        key = f"{req.value} decision quantile (model {f.spec.kind})"
+        quantile_level(cfg.policy_for(req).quantile, key, tuple(f.spec.quantiles))
     return out
 
 

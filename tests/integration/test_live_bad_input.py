@@ -6,7 +6,6 @@ from __future__ import annotations
 
 import os
 import socket
-import time
 
 import pytest
 from _live_util import run_live, write_config
@@ -18,16 +17,17 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 
 
 def _inject(port: int, wait_for) -> None:
-    """Another vehicle (system 42) and some garbage, sent straight to the monitor's port."""
-    wait_for("AUTOPILOT: system 1 ")  # after the monitor learnt the real autopilot
-    time.sleep(0.5)
+    """Another vehicle (system 42) and some garbage, sent straight to the monitor's port once
+    the monitor has learnt the real autopilot; returns when the monitor has logged the other
+    vehicle (it was heard, after the autopilot, and ignored)."""
+    wait_for("AUTOPILOT: system 1 ")
     enc = Encoder(42, 1)
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         for _ in range(3):
             s.sendto(enc.encode(Heartbeat(10, 3, 129, 4, 4)), ("127.0.0.1", port))
             s.sendto(os.urandom(40), ("127.0.0.1", port))
             s.sendto(enc.encode(Heartbeat(10, 3, 129, 4, 4))[:7], ("127.0.0.1", port))
-            time.sleep(0.3)
+    wait_for("OTHER-VEHICLE: system 42 component 1 ignored")
 
 
 def test_bad_input_is_counted_reported_and_survived(tmp_path):
@@ -42,6 +42,7 @@ def test_bad_input_is_counted_reported_and_survived(tmp_path):
     assert bad["estimator_nan"] > 0
     assert bad["foreign_heartbeats"] >= 1
     assert mon["autopilot"] == [1, 1]  # the foreign heartbeat did not replace the autopilot
+    assert mon["link"]["other_vehicles"] == 1 and mon["link"]["retargets"] == 0
     reports = [
         t for t in emu["statustexts"] if t["severity"] == 5 and t["text"].startswith("Link:")
     ]

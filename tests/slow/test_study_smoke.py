@@ -4,7 +4,6 @@ import csv
 import os
 import subprocess
 import sys
-import time
 from pathlib import Path
 
 import pytest
@@ -24,10 +23,8 @@ def _companion(*args: str, timeout: float) -> subprocess.CompletedProcess:
 
 def test_smoke_study_runs_end_to_end_and_resumes_instantly(tmp_path):
     out = tmp_path / "smoke"
-    t0 = time.monotonic()
     res = _companion("study", "--config", "configs/study_smoke.yaml", "--out", str(out),
                      "--no-progress", timeout=300)  # fmt: skip
-    elapsed = time.monotonic() - t0
     assert res.returncode == 0, res.stderr[-2000:]
     assert "8 hp trials, 32 final trials (40 run now, 0 already done)" in res.stdout
     with (out / "results.csv").open(newline="") as fh:
@@ -48,8 +45,7 @@ def test_smoke_study_runs_end_to_end_and_resumes_instantly(tmp_path):
     ):
         assert heading in md
     assert (out / "rq3_cte.png").stat().st_size > 1000
-    # The budget is about 2 minutes here; allow slack for a loaded shared machine.
-    assert elapsed < 300, f"smoke study took {elapsed:.0f} s"
+    # Its time budget (about 2 minutes) is a benchmark's goal: python -m bench.study_smoke.
 
     again = _companion("study", "--config", "configs/study_smoke.yaml", "--out", str(out),
                        "--no-progress", timeout=120)  # fmt: skip

@@ -88,7 +88,15 @@ def _err(data: dict) -> str:
     ("data", "key", "value", "expected"),
     [
         ({"policy": {"quantile": 1.5}}, "policy.quantile", "1.5", "<= 1.0"),
-        ({"policy": {"quantile": 0.99}}, None, None, None),
+        ({"policy": {"quantile": 0.975}}, None, None, None),
+        ({"policy": {"quantile": 0.99}}, "policy.quantile", "0.99", "quantile levels [0.005,"),
+        (
+            {"requirements": {"he": {"policy": {"quantile": 0.9}}}},
+            "requirements.he.policy.quantile",
+            "0.9",
+            "0.975, 0.995]",
+        ),
+        ({"policy": {"intervene_quantile": 0.9}}, "policy.intervene_quantile", "0.9", "levels"),
         ({"policy": {"debounce_cycles": 0}}, "policy.debounce_cycles", "0", "[1, 10000]"),
         ({"policy": {"cooldown_s": "ten"}}, "policy.cooldown_s", "'ten'", "finite number"),
         (
@@ -161,7 +169,7 @@ def _err(data: dict) -> str:
 )
 def test_bad_value_error_names_key_value_and_expectation(data, key, value, expected):
     if key is None:  # a valid variant, to show the table is not vacuous
-        assert config_from_dict(data).policy.quantile == 0.99
+        assert config_from_dict(data).policy.quantile == 0.975
         return
     msg = _err(data)
     assert key in msg and value in msg and expected in msg, msg

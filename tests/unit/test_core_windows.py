@@ -82,11 +82,15 @@ def test_reset_forgets_the_previous_run():
 
 
 def test_non_finite_rows_are_skipped():
+    """Rule: a row with a NaN is not stored: the window read exactly at its time interpolates
+    between its finite neighbours (a stored NaN row would be that grid point's value)."""
     h = History(span_s=10.0, dt_s=1.0)
     _fill(h, 9.0, hz=10)
-    h.push(int(9.05e9), float("nan"), 0.0, 0.0, 0.0, 0.0, 0.0)
-    w = _win(h, 9.0)
-    assert np.isfinite(w.y_past).all()
+    h.push(int(9.1e9), float("nan"), -9.1, 91.0, 109.1, 1009.1, -1.0)
+    h.push(int(9.2e9), 9.2, -9.2, 92.0, 109.2, 1009.2, -1.0)
+    w = _win(h, 9.1)
+    assert np.isfinite(w.y_past).all() and np.isfinite(w.past_real).all()
+    assert w.y_past[-1] == pytest.approx(9.1)  # halfway between the rows at 9.0 and 9.2
 
 
 def test_window_after_the_newest_row_is_refused():

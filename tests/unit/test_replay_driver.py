@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import json
-import time
 
 import pytest
 
@@ -108,15 +107,32 @@ def test_mcap_and_tlog_of_one_session_give_identical_decisions(tmp_path, log, se
     assert _decisions(replay_file(mc, cfg, fc)) == _decisions(replay_file(log, cfg, fc))
 
 
-def test_speed_paces_the_replay_to_the_real_time_factor(tmp_path, records, setup):
+def test_speed_feeds_each_sample_at_its_log_time_over_the_speed(tmp_path, records, setup):
+    """Rule: with ``speed`` X a sample is fed (log time - first) / X after the start, never
+    earlier, and the replay waits no longer than that: on a clock that moves only by the
+    driver's sleeps, the replay ends exactly at log duration / X. (How close a real machine
+    gets is a benchmark's business: ``python -m bench.replay --speed X``.)"""
+    from replay.driver import drive, make_core
+    from replay.sources import make_source
+
     cfg, fc = setup
     short = tmp_path / "short.tlog"
     write_tlog(short, [r for r in records if r[0] - records[0][0] <= 4_000_000])
-    t0 = time.perf_counter()
-    run = replay_file(short, cfg, fc, speed=10.0)
-    wall = time.perf_counter() - t0
-    assert wall >= run.log_duration_s / 10.0 * 0.95
-    assert run.realtime_factor == pytest.approx(10.0, rel=0.3)
+    now = [100.0]
+    fed: list[tuple[float, int]] = []
+    drive(
+        make_core(cfg, fc),
+        make_source(short).samples(),
+        on_sample=lambda s: fed.append((now[0], s.t_ns)),
+        speed=10.0,
+        clock=lambda: now[0],
+        sleep=lambda dt: now.__setitem__(0, now[0] + dt),
+    )
+    t0 = fed[0][1]
+    for wall, t in fed:
+        assert wall - 100.0 >= (t - t0) / 1e9 / 10.0 - 1e-9
+    span = (fed[-1][1] - t0) / 1e9
+    assert span > 3.5 and now[0] - 100.0 == pytest.approx(span / 10.0, abs=1e-9)
 
 
 def test_quantile_override_reaches_the_core(tmp_path, log, setup):

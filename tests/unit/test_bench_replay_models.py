@@ -1,0 +1,35 @@
+"""bench.replay measures the shipped models or says it cannot: a model that fails to load is
+one line on stderr and status 2. Before: it quietly replayed with the analytic test
+forecaster and reported those numbers as the replay speed."""
+
+from __future__ import annotations
+
+
+def _broken(spec):
+    from models.errors import ArtifactError
+
+    if spec.startswith("default:"):
+        raise ArtifactError(f"{spec}: cannot read the artifact (truncated)")
+    from replay.run import load_model
+
+    return load_model(spec)
+
+
+def test_a_shipped_model_that_fails_to_load_is_an_error_not_a_fallback(monkeypatch, capsys):
+    import replay.run
+    from bench import replay as bench_replay
+
+    monkeypatch.setattr(replay.run, "load_model", _broken)
+    assert bench_replay.main(["--json", "--repeat", "1"]) == 2
+    out, err = capsys.readouterr()
+    assert out == "" and err.strip().splitlines() == [
+        "bench.replay: error: default:cte: cannot read the artifact (truncated)"
+    ]
+
+
+def test_the_analytic_forecaster_runs_only_when_asked_and_is_named():
+    from bench.replay import _forecasters
+
+    fc, sources = _forecasters(None, test_forecaster=True)
+    assert set(sources.values()) == {"analytic trend (--test-forecaster, plumbing only)"}
+    assert all(type(f).__name__ == "TrendForecaster" for f in fc.values())
