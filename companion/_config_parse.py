@@ -291,8 +291,15 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
     version = top.raw("version", 1)
     if version != 1:
         raise ConfigError(f"version: expected 1, found {version!r}")
-    runway = parse_runway(top.raw("runway"), "runway", base) if top.has("runway") else KMWH_04
-    top.used.add("runway")
+    if top.has("track"):
+        from companion._config_track import parse_track
+
+        if top.has("runway"):
+            raise ConfigError("expected 'runway' OR 'track', found both")
+        runway = parse_track(top.raw("track"), "track", base)
+    else:
+        runway = parse_runway(top.raw("runway"), "runway", base) if top.has("runway") else KMWH_04
+    top.used.update(("runway", "track"))
     policy = _policy(top.section("policy"), None)
     reqs = top.section("requirements")
     cte = _requirement(reqs.section("cte"), Requirement.CTE, base, policy)

@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 from companion.decisions import Requirement
 from companion.errors import ConfigError
 from companion.scenario import CloudCover, PeriodOfDay
-from geometry import KMWH_04, Runway
+from geometry import KMWH_04, Centerline, Runway
 from mavlink_io.profiles import PROFILES, AutopilotProfile, StopAction
 
 if TYPE_CHECKING:  # pymavlink is imported only when a mapping is built
@@ -162,7 +162,7 @@ class MavlinkConfig:
 
 @dataclass(frozen=True)
 class MonitorConfig:
-    runway: Runway = KMWH_04
+    runway: Centerline = KMWH_04  # a Runway, or a Track from the config's `track:` section
     cte: RequirementConfig = RequirementConfig(Requirement.CTE, model="default:cte")
     # he warns but does not intervene by default: its forecaster's precision is too low for a
     # stop (bench/policy_sweep.py: he-driven holds were 11 of 17 false interventions).
@@ -265,16 +265,24 @@ def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
         from mavlink_io.decode import EstimatorMapping
 
         est = EstimatorMapping()
+    if isinstance(rw, Runway):
+        path = {
+            "runway": {
+                "name": rw.name,
+                "threshold": {"lat_deg": rw.threshold_lat_deg, "lon_deg": rw.threshold_lon_deg},
+                "heading_deg": math.degrees(rw.heading_rad),
+                "length_m": rw.length_m,
+                "width_m": rw.width_m,
+                "elevation_m": rw.elevation_m,
+            }
+        }
+    else:
+        from companion._config_track import dump_track
+
+        path = {"track": dump_track(rw)}
     return {
         "version": 1,
-        "runway": {
-            "name": rw.name,
-            "threshold": {"lat_deg": rw.threshold_lat_deg, "lon_deg": rw.threshold_lon_deg},
-            "heading_deg": math.degrees(rw.heading_rad),
-            "length_m": rw.length_m,
-            "width_m": rw.width_m,
-            "elevation_m": rw.elevation_m,
-        },
+        **path,
         "requirements": {
             "cte": _dump_requirement(cfg, cfg.cte, "threshold_m"),
             "he": _dump_requirement(cfg, cfg.he, "threshold_deg"),

@@ -4,8 +4,9 @@ Two constant-velocity Kalman filters (filterpy's equations written out in floats
 ``_Channel``), independent because lateral position and
 heading are measured by different sensors:
 
-- lateral: x = [cte_m, cte_rate_mps], fed by GLOBAL_POSITION_INT (position through
-  geometry, velocity projected on the runway's left normal), z = [cte, cte_rate];
+- lateral: x = [cte_m, cte_rate_mps], fed by GLOBAL_POSITION_INT (position through the
+  centerline's cursor, geometry/: a runway or a track, followed continuously along the path;
+  velocity projected on the left normal of the local tangent), z = [cte, cte_rate];
 - heading: x = [he_rad, he_rate_radps], fed by ATTITUDE yaw, else GLOBAL_POSITION_INT hdg,
   else VFR_HUD heading (a lower-priority source is used only while the better one is silent,
   because the sources are correlated and must not be double-counted).
@@ -26,7 +27,7 @@ import numpy as np
 
 from companion.config import FusionConfig
 from companion.decisions import FusedState
-from geometry import Runway
+from geometry import Centerline
 
 _NS = 1e-9
 _HEADING_SOURCE_TIMEOUT_NS = 1_000_000_000  # a better heading source silent this long -> next
@@ -234,11 +235,12 @@ class _Channel:
 class Fusion:
     """Runway-frame state from position fixes and heading samples (module docstring)."""
 
-    def __init__(self, runway: Runway, cfg: FusionConfig) -> None:
+    def __init__(self, runway: Centerline, cfg: FusionConfig) -> None:
         self.runway = runway
         self.cfg = cfg
-        self._sin = math.sin(runway.heading_rad)
-        self._cos = math.cos(runway.heading_rad)
+        # The cursor follows the vehicle along the path; it holds the local tangent's heading
+        # (and its sin/cos) at the last fix. A runway's is constant.
+        self._cursor = runway.cursor()
         rp = cfg.gps_sigma_m**2
         rv = cfg.gps_vel_sigma_mps**2
         rh = math.radians(cfg.heading_sigma_deg) ** 2
@@ -307,8 +309,9 @@ class Fusion:
         heading_rad: float | None = None,
     ) -> FixOutcome:
         """One GLOBAL_POSITION_INT. Velocities north/east in m/s; heading true, rad, or None."""
-        along, cte = self.runway.to_runway_scalar(lat_deg, lon_deg)
-        s, c = self._sin, self._cos
+        cur = self._cursor
+        along, cte = cur.project(lat_deg, lon_deg)
+        s, c = cur.sin_h, cur.cos_h
         # d(cte)/dt: cte = -c*e + s*n
         out = self._lat.step(t_ns, float(cte), s * vn_mps - c * ve_mps, self._P0_lat)
         self.last_outcome = out
@@ -331,7 +334,7 @@ class Fusion:
             t = source_t[better]
             if t is not None and t_ns - t < _HEADING_SOURCE_TIMEOUT_NS:
                 return FixOutcome.IGNORED
-        he = self.runway.heading_error_scalar(heading_rad)
+        he = self._cursor.heading_error(heading_rad)
         out = self._hdg.step(t_ns, he, None, self._P0_hdg, wrap=True)
         if out is not FixOutcome.IGNORED:
             source_t[rank] = t_ns
@@ -390,6 +393,8 @@ class Fusion:
         along = self.along_m
         if self._fix_t_ns is not None and t_ns > self._fix_t_ns:
             along = along + self.along_rate_mps * (t_ns - self._fix_t_ns) * _NS
+            if self.runway.closed:
+                along %= self.runway.length_m
         return FusedState(
             t_ns, valid, along, cte, cte_rate, he, he_rate, self.speed_mps, cte_var, he_var
         )

@@ -1,5 +1,6 @@
 """The static scenario covariates shared by the simulator, the datasets, the models and the
-monitor's episode tracker (period of day, cloud cover, start cte, start he)."""
+monitor's episode tracker: for the taxiing aircraft (ACT) period of day, cloud cover, start
+cte, start he; for the lane-keeping car (ADS) weather, its intensity and start cte."""
 
 from __future__ import annotations
 
@@ -32,3 +33,12 @@ class Scenario:
     cloud: CloudCover
     start_cte_m: float
     start_he_rad: float
+
+
+class Weather(IntEnum):
+    """ADS weather condition (the Udacity simulator's); the value is the categorical code."""
+
+    CLEAR = 0
+    FOG = 1
+    RAIN = 2
+    SNOW = 3

@@ -21,7 +21,7 @@ from enum import Enum
 from companion.config import ScenarioConfig, TrackerConfig
 from companion.decisions import EpisodeInfo, FusedState
 from companion.scenario import CloudCover, PeriodOfDay, Scenario
-from geometry import Runway
+from geometry import Centerline
 
 _NS_PER_DAY = 86_400 * 10**9
 
@@ -104,7 +104,7 @@ def period_of_day(
 class EpisodeTracker:
     """Taxi-run state machine fed by the fused state at each control cycle."""
 
-    def __init__(self, runway: Runway, cfg: TrackerConfig, scenario: ScenarioConfig) -> None:
+    def __init__(self, runway: Centerline, cfg: TrackerConfig, scenario: ScenarioConfig) -> None:
         self.runway = runway
         self.cfg = cfg
         self.scenario_cfg = scenario
@@ -151,15 +151,17 @@ class EpisodeTracker:
         )
 
     def _on_runway(self, s: FusedState) -> bool:
+        if self.runway.closed:  # a circuit has no ends
+            return abs(s.cte_m) <= self._half
         return 0.0 <= s.along_m <= self.runway.length_m and abs(s.cte_m) <= self._half
 
     def _left_runway(self, s: FusedState) -> bool:
+        if abs(s.cte_m) > self._half + self.cfg.lateral_margin_m:
+            return True
+        if self.runway.closed:
+            return False
         lm = self.cfg.longitudinal_margin_m
-        return (
-            abs(s.cte_m) > self._half + self.cfg.lateral_margin_m
-            or s.along_m < -lm
-            or s.along_m > self.runway.length_m + lm
-        )
+        return s.along_m < -lm or s.along_m > self.runway.length_m + lm
 
     def update(self, s: FusedState) -> TrackerEvent:
         """Advance with the fused state at a cycle; returns whether a run started or ended."""
@@ -192,11 +194,11 @@ class EpisodeTracker:
         self.index += 1
         self.start_t_ns = s.t_ns
         self._slow_since = None
-        rw = self.runway
         utc = self.utc_ns(s.t_ns)
         if utc is not None:
+            lat, lon = self.runway.reference_lat_lon
             period, self.sun_elevation_deg = period_of_day(
-                utc, rw.threshold_lat_deg, rw.threshold_lon_deg, self.cfg.night_sun_elevation_deg
+                utc, lat, lon, self.cfg.night_sun_elevation_deg
             )
         else:
             period, self.sun_elevation_deg = self.scenario_cfg.period_fallback, math.nan

@@ -166,13 +166,68 @@ class Runway:
         lat, lon = self._from_enu(e + s * de_a - c * de_c, n + c * de_a + s * de_c)
         return lat, lon
 
-    def heading_error(self, heading_rad):
-        """Aircraft true heading (clockwise from north) -> he_rad, > 0 nose left."""
+    def heading_error(self, heading_rad, along_m=None):
+        """Aircraft true heading (clockwise from north) -> he_rad, > 0 nose left. (``along_m``
+        is the centerline interface's; a runway's tangent is the same everywhere.)"""
         return wrap_angle(self.heading_rad - np.asarray(heading_rad))
 
-    def heading_from_error(self, he_rad):
+    def heading_from_error(self, he_rad, along_m=None):
         """Inverse of :meth:`heading_error`: he_rad -> true heading in [0, 2 pi)."""
         return (self.heading_rad - np.asarray(he_rad)) % (2.0 * math.pi)
+
+    # -- the centerline interface a Track has too (geometry/track.py) -----------------------
+    closed = False
+
+    @property
+    def reference_lat_lon(self) -> tuple[float, float]:
+        """Where the tracker computes the sun: the threshold."""
+        return self.threshold_lat_deg, self.threshold_lon_deg
+
+    def cursor(self) -> RunwayCursor:
+        """The per-fix projector (a runway needs no memory of earlier fixes)."""
+        return RunwayCursor(self)
+
+    def to_path(self, lat_deg, lon_deg):
+        """:meth:`to_runway`."""
+        return self.to_runway(lat_deg, lon_deg)
+
+    def from_path(self, along_m, cte_m):
+        """:meth:`from_runway`."""
+        return self.from_runway(along_m, cte_m)
+
+    def heading_at(self, along_m):
+        """Tangent heading at ``along_m``: the runway's, everywhere."""
+        return np.full(np.shape(along_m), self.heading_rad)
+
+    def curvature_at(self, along_m):
+        """0: a runway is straight."""
+        return np.zeros(np.shape(along_m))
+
+
+class RunwayCursor:
+    """:class:`geometry.track.TrackCursor`'s interface for a runway: ``project`` is
+    :meth:`Runway.to_runway_scalar`, the tangent is constant and the curvature 0."""
+
+    __slots__ = ("track", "heading_rad", "sin_h", "cos_h", "curvature_1pm", "progress_m")
+
+    def __init__(self, runway: Runway) -> None:
+        self.track = runway
+        self.heading_rad = runway.heading_rad
+        self.sin_h = math.sin(runway.heading_rad)
+        self.cos_h = math.cos(runway.heading_rad)
+        self.curvature_1pm = 0.0
+        self.progress_m = math.nan
+
+    def reset(self) -> None:
+        self.progress_m = math.nan
+
+    def project(self, lat_deg: float, lon_deg: float) -> tuple[float, float]:
+        along, cte = self.track.to_runway_scalar(lat_deg, lon_deg)
+        self.progress_m = along
+        return along, cte
+
+    def heading_error(self, heading_rad: float) -> float:
+        return self.track.heading_error_scalar(heading_rad)
 
 
 # The study's runway: Grant County International (KMWH), runway 04.

@@ -308,11 +308,13 @@ def run_demo(cfg: MonitorConfig, opts: DemoOptions) -> DemoResult:
         if opts.live_lines and kind != "start":
             print(f"monitor  {kind.upper()}: {detail}", flush=True)
 
+    cursor = cfg.runway.cursor()
+
     def on_sample(s):
         if type(s).__name__ == "PositionFix":
             sim_t = s.time_boot_ms / 1000.0 - _BOOT_OFFSET_S
             offset[0] = sim_t - s.t_ns / 1e9
-            along, cte = cfg.runway.to_runway(s.lat_deg, s.lon_deg)
+            along, cte = cursor.project(s.lat_deg, s.lon_deg)
             truth.append((sim_t, float(cte), float(along)))
 
     def on_cycle(r, now_ns):

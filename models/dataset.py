@@ -25,7 +25,30 @@ speed_mps       float32  ground speed, m/s
 ==============  =======  ===================================================================
 
 File metadata key ``companion.dataset`` holds JSON: ``schema_version``, ``dt_s``, ``seed``,
-``runway`` and ``generator`` (free-form provenance).
+``runway`` and ``generator`` (free-form provenance), and ``case`` when it is not ``act``.
+
+Case ``ads`` (the lane-keeping car of the study's second case study, sim/ads/): one row per
+step, the same ordering rules, columns ``ADS_COLUMNS``:
+
+==============  =======  ===================================================================
+episode         int32    episode id, 0..E-1
+t_s             float64  time since the episode start, s
+run             int32    the one-lap run the episode was cut from
+weather         int8     Weather code (0 clear, 1 fog, 2 rain, 3 snow), static
+intensity_pct   float32  weather intensity, %, static
+start_cte_m     float32  cte at the episode's first step, m, static
+sa_est_deg      float32  learned component's steering-angle estimate, deg (> 0 left)
+sa_ideal_deg    float32  the ideal lane keeper's steering angle, deg (ground truth)
+cte_act_m       float32  actual cte to the lane centerline, m (> 0 left)
+he_act_deg      float32  actual heading error, deg (> 0 nose left)
+y_cte_m         float32  safety metric |cte_act| - 5 m
+along_m         float32  position along the circuit, m
+curvature_1pm   float32  road curvature there, 1/m (> 0 turning left)
+lat_deg         float64  WGS84 latitude
+lon_deg         float64  WGS84 longitude
+heading_deg     float32  true heading, deg clockwise from north
+speed_mps       float32  ground speed, m/s
+==============  =======  ===================================================================
 """
 
 from __future__ import annotations
@@ -64,6 +87,33 @@ COLUMNS: tuple[tuple[str, str], ...] = (
 COLUMN_NAMES = tuple(name for name, _ in COLUMNS)
 STATIC_COLUMNS = ("period", "cloud", "start_cte_m", "start_he_deg")
 
+ADS_COLUMNS: tuple[tuple[str, str], ...] = (
+    ("episode", "int32"),
+    ("t_s", "float64"),
+    ("run", "int32"),
+    ("weather", "int8"),
+    ("intensity_pct", "float32"),
+    ("start_cte_m", "float32"),
+    ("sa_est_deg", "float32"),
+    ("sa_ideal_deg", "float32"),
+    ("cte_act_m", "float32"),
+    ("he_act_deg", "float32"),
+    ("y_cte_m", "float32"),
+    ("along_m", "float32"),
+    ("curvature_1pm", "float32"),
+    ("lat_deg", "float64"),
+    ("lon_deg", "float64"),
+    ("heading_deg", "float32"),
+    ("speed_mps", "float32"),
+)
+ADS_STATIC_COLUMNS = ("weather", "intensity_pct", "start_cte_m")
+
+# case -> (columns, static columns, {categorical column: allowed codes})
+CASES: dict[str, tuple[tuple[tuple[str, str], ...], tuple[str, ...], dict[str, tuple]]] = {
+    "act": (COLUMNS, STATIC_COLUMNS, {"period": (0, 1, 2), "cloud": (0, 1, 2, 3)}),
+    "ads": (ADS_COLUMNS, ADS_STATIC_COLUMNS, {"weather": (0, 1, 2, 3)}),
+}
+
 
 @dataclass(frozen=True)
 class Dataset:
@@ -77,9 +127,10 @@ class Dataset:
     seed: int | None = None
     runway: str = ""
     generator: dict = field(default_factory=dict)
+    case: str = "act"  # "act" (the taxiing aircraft) or "ads" (the lane-keeping car)
 
     def __post_init__(self) -> None:
-        validate_columns(self.columns)
+        validate_columns(self.columns, self.case)
 
     @property
     def offsets(self) -> np.ndarray:
@@ -99,23 +150,32 @@ class Dataset:
     def static(self) -> dict[str, np.ndarray]:
         """Per-episode static columns, shape (E,) each."""
         first = self.offsets[:-1]
-        return {k: self.columns[k][first] for k in STATIC_COLUMNS}
+        return {k: self.columns[k][first] for k in CASES[self.case][1]}
+
+    @property
+    def static_columns(self) -> tuple[str, ...]:
+        return CASES[self.case][1]
 
 
-def validate_columns(columns: dict[str, np.ndarray]) -> None:
+def validate_columns(columns: dict[str, np.ndarray], case: str = "act") -> None:
     """Raise DatasetError naming the first problem: missing/extra column, dtype, order, NaN."""
-    missing = [c for c in COLUMN_NAMES if c not in columns]
+    if case not in CASES:
+        raise DatasetError(f"dataset case {case!r}: expected one of {sorted(CASES)}")
+    schema, _, codes = CASES[case]
+    names = tuple(n for n, _ in schema)
+    missing = [c for c in names if c not in columns]
     if missing:
         raise DatasetError(
-            f"dataset is missing column(s) {missing}; expected schema v{SCHEMA_VERSION} columns {list(COLUMN_NAMES)}"
+            f"dataset is missing column(s) {missing}; expected schema v{SCHEMA_VERSION} "
+            f"({case}) columns {list(names)}"
         )
-    extra = [c for c in columns if c not in COLUMN_NAMES]
+    extra = [c for c in columns if c not in names]
     if extra:
         raise DatasetError(f"dataset has unexpected column(s) {extra}")
     n = len(columns["episode"])
     if n == 0:
         raise DatasetError("dataset has no rows")
-    for name, dtype in COLUMNS:
+    for name, dtype in schema:
         arr = columns[name]
         if arr.ndim != 1 or len(arr) != n:
             raise DatasetError(f"column {name!r}: expected 1-D length {n}, found shape {arr.shape}")
@@ -131,10 +191,9 @@ def validate_columns(columns: dict[str, np.ndarray]) -> None:
     same = ep[1:] == ep[:-1]
     if np.any(np.diff(t)[same] <= 0):
         raise DatasetError("column 't_s': time does not increase within an episode")
-    if not np.all(np.isin(columns["period"], (0, 1, 2))):
-        raise DatasetError("column 'period': expected codes 0..2")
-    if not np.all(np.isin(columns["cloud"], (0, 1, 2, 3))):
-        raise DatasetError("column 'cloud': expected codes 0..3")
+    for name, allowed in codes.items():
+        if not np.all(np.isin(columns[name], allowed)):
+            raise DatasetError(f"column {name!r}: expected codes {allowed[0]}..{allowed[-1]}")
 
 
 def save_dataset(ds: Dataset, path: str | Path) -> None:
@@ -149,7 +208,10 @@ def save_dataset(ds: Dataset, path: str | Path) -> None:
         "runway": ds.runway,
         "generator": ds.generator,
     }
-    table = pa.table({name: pa.array(ds.columns[name]) for name in COLUMN_NAMES})
+    if ds.case != "act":  # act files stay byte-identical to those written before cases
+        meta["case"] = ds.case
+    names = [n for n, _ in CASES[ds.case][0]]
+    table = pa.table({name: pa.array(ds.columns[name]) for name in names})
     table = table.replace_schema_metadata({METADATA_KEY: json.dumps(meta, sort_keys=True).encode()})
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
@@ -194,6 +256,7 @@ def load_dataset(path: str | Path) -> Dataset:
             meta.get("seed"),
             meta.get("runway", ""),
             meta.get("generator", {}),
+            meta.get("case", "act"),
         )
     except DatasetError as exc:
         raise DatasetError(f"{path}: {exc}") from None

@@ -131,7 +131,8 @@ def dataset_from_logs(paths: Sequence[str | Path], cfg: MonitorConfig):
     rep = lambda vals, dtype: np.repeat(np.asarray(vals), lens).astype(dtype)  # noqa: E731
     cat = lambda key: np.concatenate([r[key] for _, r in eps])  # noqa: E731
     cte, he = cat("cte"), cat("he_deg")
-    lat, lon = rw.from_runway(cat("along"), cte)
+    along = cat("along")
+    lat, lon = rw.from_path(along, cte)
     cols = {
         "episode": rep(np.arange(len(eps)), np.int32),
         "t_s": cat("t_s").astype(np.float64),
@@ -147,7 +148,7 @@ def dataset_from_logs(paths: Sequence[str | Path], cfg: MonitorConfig):
         "y_he_deg": (np.abs(he) - HE_THRESHOLD_DEG).astype(np.float32),
         "lat_deg": np.asarray(lat, np.float64),
         "lon_deg": np.asarray(lon, np.float64),
-        "heading_deg": np.degrees(rw.heading_from_error(np.radians(he))).astype(np.float32),
+        "heading_deg": np.degrees(rw.heading_from_error(np.radians(he), along)).astype(np.float32),
         "speed_mps": cat("speed").astype(np.float32),
     }
     generator = {

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from geometry import Runway
+from geometry import Centerline
 from mavlink_io.samples import Attitude, HudSample, PositionFix, Sample
 
 
@@ -71,15 +71,15 @@ class TruthBuilder:
             self.add(s)
         return self
 
-    def build(self, runway: Runway) -> Truth:
+    def build(self, runway: Centerline) -> Truth:
         if not self._rows:
             z = np.zeros(0)
             return Truth(np.zeros(0, np.int64), z, z, z, z, z, z, z, z)
         a = np.array([r[1:6] for r in self._rows], dtype=float)
         t = np.array([r[0] for r in self._rows], dtype=np.int64)
         lat, lon, alt, hdg, speed = a.T
-        along, cte = runway.to_runway(lat, lon)
-        he = np.degrees(runway.heading_error(hdg))
+        along, cte = runway.to_path(lat, lon)  # the fixes of one vehicle, in time order
+        he = np.degrees(runway.heading_error(hdg, along))
         return Truth(
             t_ns=t,
             lat_deg=lat,

@@ -1,6 +1,7 @@
 """Subcommands this room contributes to the `companion` CLI (see cli/main.py).
 
-- ``companion dataset generate --scenarios N --seed S --out PATH [--workers W]``
+- ``companion dataset generate --scenarios N --seed S --out PATH [--workers W]``; with
+  ``--case ads [--design study|lhs] [--runs N]`` the lane-keeping car (sim/ads/)
 - ``companion dataset stats PATH [--json]``
   (``companion dataset from-logs`` is replay/commands.py's, in this ``dataset`` group)
 - ``companion sim --seed S [--plot out.png] [--json]`` one offline episode; with ``--conn`` the
@@ -26,6 +27,19 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     ds.set_defaults(func=lambda a: _missing_action(ds))
 
     g = ds_sub.add_parser("generate", help="simulate LHS scenarios into a Parquet dataset")
+    g.add_argument(
+        "--case",
+        choices=("act", "ads"),
+        default="act",
+        help="act: the taxiing aircraft (default); ads: the lane-keeping car on the circuit",
+    )
+    g.add_argument(
+        "--design",
+        choices=("study", "lhs"),
+        default="study",
+        help="ads only: the study's 31 one-lap runs (default) or --runs LHS scenarios",
+    )
+    g.add_argument("--runs", type=int, default=None, help="ads --design lhs: number of runs (300)")
     g.add_argument("--scenarios", type=int, default=1996, help="number of scenarios (1996)")
     g.add_argument("--seed", type=int, default=0, help="seed of scenarios and errors (0)")
     g.add_argument("--out", required=True, help="output Parquet file")
@@ -64,7 +78,12 @@ def _generate(args: argparse.Namespace) -> int:
     from sim.generate import generate_dataset
 
     t0 = time.perf_counter()
-    ds = generate_dataset(args.scenarios, args.seed, args.workers, progress=not args.quiet)
+    if args.case == "ads":
+        from sim.ads.generate import generate_ads_dataset
+
+        ds = generate_ads_dataset(args.design, args.runs, args.seed)
+    else:
+        ds = generate_dataset(args.scenarios, args.seed, args.workers, progress=not args.quiet)
     save_dataset(ds, args.out)
     print(
         f"wrote {ds.n_episodes} episodes ({len(ds.columns['episode'])} steps) to {args.out} "
@@ -77,7 +96,10 @@ def _stats(args: argparse.Namespace) -> int:
     from models.dataset import load_dataset
     from sim.stats import dataset_stats
 
-    st = dataset_stats(load_dataset(args.path))
+    ds = load_dataset(args.path)
+    if ds.case == "ads":
+        return _ads_stats(args, ds)
+    st = dataset_stats(ds)
     if args.json:
         print(json.dumps(st, sort_keys=False))
         return 0
@@ -92,6 +114,30 @@ def _stats(args: argparse.Namespace) -> int:
             print(
                 f"  {name:9s} estimator error: cte sd {e['cte_err_sd_m']:.2f} m, "
                 f"he sd {e['he_err_sd_deg']:.2f} deg, corr {e['err_corr']:.2f}"
+            )
+    return 0
+
+
+def _ads_stats(args: argparse.Namespace, ds) -> int:
+    from sim.ads.stats import ads_stats
+
+    st = ads_stats(ds)
+    if args.json:
+        print(json.dumps(st))
+        return 0
+    print(
+        f"{args.path}: ADS, {st['episodes']} episodes from {st['runs']} runs "
+        f"({st['resets']} resets), {st['rows']} steps of {st['dt_s']} s"
+    )
+    for key, v in (st["vs_study"] or {}).items():
+        ok = "within 20%" if v["within_20pct"] else "OUTSIDE 20%"
+        print(f"  {key}: {v['ours']:.3f} (study {v['study']}; {100 * v['rel_diff']:+.1f}%, {ok})")
+    for name, w in st["by_weather"].items():
+        if w["episodes"]:
+            print(
+                f"  {name:5s}: {w['episodes']} episodes, violation in test part "
+                f"{100 * w['frac_cte_violation_test']:.0f}%, steering error sd "
+                f"{w['steer_err_sd_deg']:.1f} deg"
             )
     return 0
 
