@@ -31,6 +31,7 @@ Faults and what the monitor does about each: docs/FAULTS.md.
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import IO
@@ -47,6 +48,9 @@ from models.api import Forecaster
 __all__ = ["LiveMonitor", "LiveOptions", "LiveSummary", "format_cycle", "load_forecasters"]
 
 _RECV_WAIT_S = 0.01  # longest blocking wait for packets: bounds the loop's reaction time
+# Days of uptime: the run keeps counts of everything and the latest alerts and events only
+# (the summary's lists), so its memory does not grow with time.
+_KEEP = 1000
 _FLUSH_S = 0.5  # recordings reach the file at least this often (wall clock)
 
 
@@ -137,8 +141,10 @@ class LiveMonitor:
         self._wall0 = wall_ns()
         self._stop_reason: str | None = None
         self.cycles = 0
-        self.alerts: list[SentAlert] = []
-        self.events: list[tuple[int, str, str]] = []
+        self.alerts: deque[SentAlert] = deque(maxlen=_KEEP)  # the latest; counts below
+        self.events: deque[tuple[int, str, str]] = deque(maxlen=_KEEP)
+        self.alert_counts: dict[str, int] = {}  # by AlertKind value
+        self._health_raised = 0
         self._outcomes_seen = 0  # dispatcher outcomes already reported as ACTION events
         self.health_seen: set[str] = set()
         self.last_result: CycleResult | None = None
@@ -330,19 +336,15 @@ class LiveMonitor:
         streams, dispatcher = self._streams, self._dispatcher
         st = streams.stats if streams is not None else None
         ds = self._decoder.stats
-        kinds = [a.kind for a in self.alerts]
+        kinds = self.alert_counts
         return LiveSummary(
             conn=self.options.conn,
             wall_s=(self._wall_ns() - self._wall0) / 1e9,
             cycles=self.cycles,
             autopilot=self._watch.target,
-            warnings=kinds.count(AlertKind.PREDICTED_VIOLATION.value),
-            criticals=kinds.count(AlertKind.ESCALATION.value),
-            health_alerts=sum(
-                1
-                for a in self.alerts
-                if a.kind == AlertKind.HEALTH.value and a.severity <= int(Severity.WARNING)
-            ),
+            warnings=kinds.get(AlertKind.PREDICTED_VIOLATION.value, 0),
+            criticals=kinds.get(AlertKind.ESCALATION.value, 0),
+            health_alerts=self._health_raised,
             alerts=tuple(self.alerts),
             actions=tuple(dispatcher.outcomes),
             heartbeats_sent=self._heartbeats,
@@ -389,6 +391,10 @@ class LiveMonitor:
         for issue in result.health.issues:
             self.health_seen.add(issue.value)
         for a in result.alerts:
+            k = a.kind.value
+            self.alert_counts[k] = self.alert_counts.get(k, 0) + 1
+            if a.kind is AlertKind.HEALTH and a.severity <= Severity.WARNING:
+                self._health_raised += 1
             self.alerts.append(
                 SentAlert(
                     now_ns,

@@ -32,6 +32,9 @@ from mavlink_io.decode import is_vehicle_heartbeat
 from mavlink_io.errors import MavlinkIOError
 
 REBOOT_BACK_MS = 2000  # time_boot_ms this far behind the newest seen: the autopilot rebooted
+# Identities remembered (to log each once): beyond this many, new ones are counted, not kept,
+# so a link full of forged identities cannot grow the monitor's memory.
+MAX_IDENTITIES = 64
 
 
 @dataclass(frozen=True)
@@ -59,6 +62,7 @@ class AutopilotWatch:
         self.lost = False
         self.peers: dict[tuple[int, int], int] = {}  # (system, component) -> MAV_TYPE
         self.other_vehicles: set[tuple[int, int]] = set()
+        self.identities_not_kept = 0  # heartbeats of identities beyond MAX_IDENTITIES (counted)
         self.reboots = 0
         self.losses = 0
         self.retargets = 0
@@ -82,6 +86,9 @@ class AutopilotWatch:
         if not is_vehicle_heartbeat(mav_type, autopilot):
             if ident in self.peers:
                 return []
+            if len(self.peers) >= MAX_IDENTITIES:
+                self.identities_not_kept += 1
+                return []
             self.peers[ident] = mav_type
             return [LinkEvent("peer", f"system {ident[0]} component {ident[1]} type {mav_type}")]
         if self.target is None:
@@ -95,6 +102,9 @@ class AutopilotWatch:
             text = f"Monitor now follows system {ident[0]} (system {old[0]} silent)"
             return [LinkEvent("autopilot", text, 4, restart_streams=True, new_target=ident)]
         if ident in self.other_vehicles:
+            return []
+        if len(self.other_vehicles) >= MAX_IDENTITIES:
+            self.identities_not_kept += 1
             return []
         self.other_vehicles.add(ident)
         return [LinkEvent("other-vehicle", f"system {ident[0]} component {ident[1]} ignored")]
