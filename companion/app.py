@@ -52,6 +52,7 @@ _RECV_WAIT_S = 0.01  # longest blocking wait for packets: bounds the loop's reac
 # (the summary's lists), so its memory does not grow with time.
 _KEEP = 1000
 _FLUSH_S = 0.5  # recordings reach the file at least this often (wall clock)
+_RESTART_STREAMS_NS = 5_000_000_000  # streams are requested again at most this often
 
 
 @dataclass(frozen=True)
@@ -226,6 +227,7 @@ class LiveMonitor:
             opt.system_id, opt.follow_new_autopilot, int(opt.link_lost_s * 1e9)
         )
         self._streams = None
+        self._streams_restarted: int | None = None
         self._heartbeats = 0
         self._last_rx_wall: int | None = None
         self._report_every = int(opt.bad_input_report_s * 1e9)
@@ -326,7 +328,10 @@ class LiveMonitor:
 
                 self._streams = StreamRequester(*ev.new_target)
             elif ev.restart_streams and self._streams is not None:
-                self._streams.restart()
+                last = self._streams_restarted
+                if last is None or t - last >= _RESTART_STREAMS_NS:  # a flood never floods back
+                    self._streams_restarted = t
+                    self._streams.restart()
             if ev.pilot is not None:
                 self._dispatcher.transport.send_statustext(ev.pilot, ev.detail, t)
 

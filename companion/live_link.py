@@ -32,6 +32,8 @@ from mavlink_io.decode import is_vehicle_heartbeat
 from mavlink_io.errors import MavlinkIOError
 
 REBOOT_BACK_MS = 2000  # time_boot_ms this far behind the newest seen: the autopilot rebooted
+BASE_STEP_MS = 10_000  # further ahead than this: not the same time base (a gap, or garbage)
+REBOOT_CONFIRM = 3  # consecutive messages that must agree on a new time base
 # Identities remembered (to log each once): beyond this many, new ones are counted, not kept,
 # so a link full of forged identities cannot grow the monitor's memory.
 MAX_IDENTITIES = 64
@@ -67,6 +69,8 @@ class AutopilotWatch:
         self.losses = 0
         self.retargets = 0
         self._boot_ms: int | None = None
+        self._alt_ms: int | None = None  # the last message off the time base
+        self._streak = 0  # consecutive messages agreeing on another time base
 
     def learnt(self, system: int, component: int, t_ns: int) -> list[LinkEvent]:
         """The decoder identified the autopilot (its first HEARTBEAT, or the pinned id)."""
@@ -97,7 +101,7 @@ class AutopilotWatch:
             old = self.target
             self.target = ident
             self.last_heartbeat_ns = t_ns
-            self._boot_ms = None
+            self._boot_ms, self._streak = None, 0
             self.retargets += 1
             text = f"Monitor now follows system {ident[0]} (system {old[0]} silent)"
             return [LinkEvent("autopilot", text, 4, restart_streams=True, new_target=ident)]
@@ -110,16 +114,31 @@ class AutopilotWatch:
         return [LinkEvent("other-vehicle", f"system {ident[0]} component {ident[1]} ignored")]
 
     def on_boot_ms(self, time_boot_ms: int) -> list[LinkEvent]:
-        """``time_boot_ms`` of a message from the autopilot (position, attitude)."""
-        last = self._boot_ms
-        if last is not None and time_boot_ms < last - REBOOT_BACK_MS:
-            self._boot_ms = time_boot_ms
-            self.reboots += 1
-            detail = f"time_boot_ms {last} -> {time_boot_ms}; requesting streams again"
-            return [LinkEvent("reboot", detail, restart_streams=True)]
-        if last is None or time_boot_ms > last:
-            self._boot_ms = time_boot_ms
-        return []
+        """``time_boot_ms`` of a message from the autopilot (position, attitude).
+
+        A new time base is believed after REBOOT_CONFIRM messages agree on it (each within
+        BASE_STEP_MS of the one before), never from one packet: a corrupt or forged time must
+        neither fake a reboot nor move the base. Back by more than REBOOT_BACK_MS: a reboot
+        (streams requested again); forward: a gap in the link, taken silently."""
+        base = self._boot_ms
+        if base is None or base - REBOOT_BACK_MS <= time_boot_ms <= base + BASE_STEP_MS:
+            self._boot_ms = time_boot_ms if base is None else max(base, time_boot_ms)
+            self._streak = 0
+            return []
+        alt = self._alt_ms
+        if self._streak and alt is not None and abs(time_boot_ms - alt) <= BASE_STEP_MS:
+            self._streak += 1
+        else:
+            self._streak = 1
+        self._alt_ms = time_boot_ms
+        if self._streak < REBOOT_CONFIRM:
+            return []
+        self._boot_ms, self._streak = time_boot_ms, 0
+        if time_boot_ms > base:
+            return []
+        self.reboots += 1
+        detail = f"time_boot_ms {base} -> {time_boot_ms}; requesting streams again"
+        return [LinkEvent("reboot", detail, restart_streams=True)]
 
     def poll(self, now_ns: int) -> list[LinkEvent]:
         if self.target is None:

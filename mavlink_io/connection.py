@@ -129,6 +129,10 @@ def parse_connection_string(text: str) -> LinkSpec:
 Recorder = Callable[[bytes], None]
 
 
+def _ignore(_msg) -> None:
+    pass
+
+
 def _peer_gone() -> None:
     raise ConnectionError("the TCP peer closed the connection")
 
@@ -196,6 +200,11 @@ class MavlinkLink:
         except Exception as exc:  # pymavlink raises OSError, ValueError, serial errors...
             raise MavlinkIOError(f"cannot open MAVLink link {self.spec}: {exc}") from exc
         self._conn.mav.robust_parsing = True
+        # pymavlink's own bookkeeping of every message received (the last one of each type
+        # per system, sequence numbers per system/component, every PARAM_VALUE by name) is
+        # never read here, and grows with every identity and name a noisy or hostile link
+        # makes up: tens of MB under fuzzing. The Decoder counts what we need.
+        self._conn.post_message = _ignore
         if self.spec.kind is LinkKind.TCP:
             self._conn.handle_eof = self._conn.handle_disconnect = _peer_gone
         elif self.spec.kind is LinkKind.TCP_IN:

@@ -129,6 +129,13 @@ class DecoderStats:
 
 _STAT_NAMES = tuple(DecoderStats.__dataclass_fields__)
 
+# Learning the autopilot: a vehicle identity must send this many heartbeats within the window
+# first (a real autopilot sends one a second). One heartbeat of a made-up identity (line
+# noise that happens to pass the CRC, a forger, a fuzzer) must not become the target.
+CONFIRM_HEARTBEATS = 2
+CONFIRM_WINDOW_NS = 5_000_000_000
+_MAX_CANDIDATES = 16
+
 # An estimator output stamped this much (ms) before the previous one is a restart of the
 # estimator's (or the autopilot's) clock, not a late packet: it starts a new time base.
 ESTIMATOR_RESTART_MS = 3000
@@ -143,10 +150,11 @@ def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
 class Decoder:
     """Turns pymavlink messages + t_ns into typed samples. Pure: no clock, no I/O, no raising.
 
-    The autopilot is identified by ``autopilot_system``/``autopilot_component`` when given,
-    otherwise learnt from the first HEARTBEAT whose type is a vehicle (not a GCS, companion,
-    gimbal, camera or ADS-B), from ``autopilot_system`` when only that is given. Until it is
-    known, telemetry from any system is accepted.
+    The autopilot is identified by ``autopilot_system``/``autopilot_component`` when given;
+    with only ``autopilot_system``, its component comes from that system's first vehicle
+    HEARTBEAT; with neither, it is the first vehicle identity (not a GCS, companion, gimbal,
+    camera or ADS-B; system 1-254) to send CONFIRM_HEARTBEATS heartbeats within
+    CONFIRM_WINDOW_NS. Until it is known, telemetry from any system is accepted.
     """
 
     def __init__(
@@ -163,6 +171,8 @@ class Decoder:
         # (time_boot_ms, cte or None, he or None) waiting for its partner
         self._pending: tuple[int, float | None, float | None] | None = None
         self._last_est: tuple[int, float, float] | None = None  # (stamp ms, cte, he wire)
+        # vehicle identities heard before the autopilot is known: (system, comp) -> (n, first t)
+        self._candidates: dict[tuple[int, int], tuple[int, int]] = {}
         m = self.mapping
         self._cte_key = m.cte_name
         self._he_key = m.he_name
@@ -225,8 +235,10 @@ class Decoder:
             self._c["peer_heartbeats"] += 1
             return ()
         if self.autopilot_system is None or self.autopilot_component is None:
-            if self.autopilot_system not in (None, sysid):
+            if self.autopilot_system not in (None, sysid) or not 1 <= sysid <= 254:
                 self._c["foreign_heartbeats"] += 1
+                return ()
+            if self.autopilot_system is None and not self._confirmed(sysid, compid, t_ns):
                 return ()
             self.learn_autopilot(sysid, compid)
         if sysid != self.autopilot_system or (
@@ -245,6 +257,22 @@ class Decoder:
                 armed=bool(msg.base_mode & _ARMED),
             ),
         )
+
+    def _confirmed(self, sysid: int, compid: int, t_ns: int) -> bool:
+        """Count a heartbeat of a would-be autopilot; True when it has sent enough."""
+        cands = self._candidates
+        n, first = cands.get((sysid, compid), (0, t_ns))
+        if t_ns - first > CONFIRM_WINDOW_NS:
+            n, first = 0, t_ns
+        n += 1
+        if n >= CONFIRM_HEARTBEATS:
+            cands.clear()
+            return True
+        cands.pop((sysid, compid), None)
+        cands[(sysid, compid)] = (n, first)
+        if len(cands) > _MAX_CANDIDATES:  # the oldest made-up identity goes
+            del cands[next(iter(cands))]
+        return False
 
     def _position(self, msg, t_ns: int) -> tuple[Sample, ...]:
         if not self._from_autopilot_system(msg):

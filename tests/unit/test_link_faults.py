@@ -249,3 +249,29 @@ def test_dispatcher_rearms_on_a_new_taxi_run_without_reading_alert_text():
         d.poll(run)
         tr.deliver_acks(d, run)
     assert [o.result.name for o in d.outcomes] == ["ACCEPTED", "ACCEPTED"]
+
+
+def test_a_reboot_needs_a_time_base_that_holds_not_one_odd_time_boot_ms():
+    """Rule: one message with a corrupt or forged time_boot_ms (0, 2^32 - 1, random) neither
+    fakes a reboot nor moves the time base; three agreeing messages behind it are a reboot;
+    a jump forward (a gap in the link) is not."""
+    from companion.live_link import AutopilotWatch
+
+    w = AutopilotWatch(None, False, 3_000_000_000)
+    events = []
+    tb = 600_000
+    for i, odd in enumerate([0, 4_294_967_295, 123, 9_999_999, 1, 4_000_000_000] * 20):
+        for _ in range(5):
+            tb += 100
+            events += w.on_boot_ms(tb)
+        events += w.on_boot_ms(odd if i % 2 else tb - 50_000)
+    assert events == [] and w.reboots == 0
+    tb += 120_000  # 2 minutes without a message
+    for _ in range(5):
+        tb += 100
+        events += w.on_boot_ms(tb)
+    assert events == []
+    boot = 3_000  # rebooted: 3 s after boot
+    for k in range(3):
+        events += w.on_boot_ms(boot + 100 * k)
+    assert [e.kind for e in events] == ["reboot"] and events[0].restart_streams

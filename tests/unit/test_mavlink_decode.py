@@ -66,9 +66,12 @@ def test_unknown_heading_65535_becomes_none():
 
 
 def test_autopilot_learnt_from_first_vehicle_heartbeat_and_other_systems_counted():
+    """Rule: the autopilot is the first vehicle identity to send two heartbeats within 5 s
+    (one made-up heartbeat is not enough to become the target)."""
     d = Decoder()
     gcs = new_codec(255, 190)
     assert d.decode(_hb(gcs, mavlink.MAV_TYPE_GCS, mavlink.MAV_AUTOPILOT_INVALID), 1) == ()
+    assert d.decode(_hb(), 1) == () and d.autopilot_system is None  # one is not enough
     (state,) = d.decode(_hb(), 2)
     assert isinstance(state, VehicleState)
     assert (state.system_id, state.component_id, state.custom_mode) == (1, 1, 10)
@@ -80,6 +83,20 @@ def test_autopilot_learnt_from_first_vehicle_heartbeat_and_other_systems_counted
     # the GCS is a peer (normal on a link), system 7 another vehicle
     assert s.peer_heartbeats == 1 and s.foreign_heartbeats == 1 and s.foreign_messages == 1
     assert d.autopilot_system == 1
+
+
+def test_one_heartbeat_of_a_made_up_identity_among_many_is_never_learnt():
+    """Rule: identities that each send a single heartbeat (a fuzzer, line noise passing the
+    CRC) are never learnt, however many; the real autopilot's second heartbeat is."""
+    d = Decoder()
+    for i in range(200):
+        d.decode(_hb(new_codec(2 + i % 250, i % 200)), i * 1_000_000)
+    assert d.autopilot_system is None
+    d.decode(_hb(), 300_000_000)
+    assert d.autopilot_system is None
+    (state,) = d.decode(_hb(), 1_300_000_000)
+    assert (state.system_id, state.component_id) == (1, 1)
+    assert d.decode(_hb(new_codec(0, 1)), 1_400_000_000) == ()  # system 0 is never a vehicle
 
 
 def test_named_value_pair_at_same_time_boot_ms_becomes_one_estimator_output():
