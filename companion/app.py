@@ -31,6 +31,7 @@ Faults and what the monitor does about each: docs/FAULTS.md.
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable, Mapping
 from dataclasses import dataclass
 from typing import IO
@@ -47,7 +48,11 @@ from models.api import Forecaster
 __all__ = ["LiveMonitor", "LiveOptions", "LiveSummary", "format_cycle", "load_forecasters"]
 
 _RECV_WAIT_S = 0.01  # longest blocking wait for packets: bounds the loop's reaction time
+# Days of uptime: the run keeps counts of everything and the latest alerts and events only
+# (the summary's lists), so its memory does not grow with time.
+_KEEP = 1000
 _FLUSH_S = 0.5  # recordings reach the file at least this often (wall clock)
+_RESTART_STREAMS_NS = 5_000_000_000  # streams are requested again at most this often
 
 
 @dataclass(frozen=True)
@@ -137,8 +142,10 @@ class LiveMonitor:
         self._wall0 = wall_ns()
         self._stop_reason: str | None = None
         self.cycles = 0
-        self.alerts: list[SentAlert] = []
-        self.events: list[tuple[int, str, str]] = []
+        self.alerts: deque[SentAlert] = deque(maxlen=_KEEP)  # the latest; counts below
+        self.events: deque[tuple[int, str, str]] = deque(maxlen=_KEEP)
+        self.alert_counts: dict[str, int] = {}  # by AlertKind value
+        self._health_raised = 0
         self._outcomes_seen = 0  # dispatcher outcomes already reported as ACTION events
         self.health_seen: set[str] = set()
         self.last_result: CycleResult | None = None
@@ -220,6 +227,7 @@ class LiveMonitor:
             opt.system_id, opt.follow_new_autopilot, int(opt.link_lost_s * 1e9)
         )
         self._streams = None
+        self._streams_restarted: int | None = None
         self._heartbeats = 0
         self._last_rx_wall: int | None = None
         self._report_every = int(opt.bad_input_report_s * 1e9)
@@ -320,7 +328,10 @@ class LiveMonitor:
 
                 self._streams = StreamRequester(*ev.new_target)
             elif ev.restart_streams and self._streams is not None:
-                self._streams.restart()
+                last = self._streams_restarted
+                if last is None or t - last >= _RESTART_STREAMS_NS:  # a flood never floods back
+                    self._streams_restarted = t
+                    self._streams.restart()
             if ev.pilot is not None:
                 self._dispatcher.transport.send_statustext(ev.pilot, ev.detail, t)
 
@@ -330,19 +341,15 @@ class LiveMonitor:
         streams, dispatcher = self._streams, self._dispatcher
         st = streams.stats if streams is not None else None
         ds = self._decoder.stats
-        kinds = [a.kind for a in self.alerts]
+        kinds = self.alert_counts
         return LiveSummary(
             conn=self.options.conn,
             wall_s=(self._wall_ns() - self._wall0) / 1e9,
             cycles=self.cycles,
             autopilot=self._watch.target,
-            warnings=kinds.count(AlertKind.PREDICTED_VIOLATION.value),
-            criticals=kinds.count(AlertKind.ESCALATION.value),
-            health_alerts=sum(
-                1
-                for a in self.alerts
-                if a.kind == AlertKind.HEALTH.value and a.severity <= int(Severity.WARNING)
-            ),
+            warnings=kinds.get(AlertKind.PREDICTED_VIOLATION.value, 0),
+            criticals=kinds.get(AlertKind.ESCALATION.value, 0),
+            health_alerts=self._health_raised,
             alerts=tuple(self.alerts),
             actions=tuple(dispatcher.outcomes),
             heartbeats_sent=self._heartbeats,
@@ -389,6 +396,10 @@ class LiveMonitor:
         for issue in result.health.issues:
             self.health_seen.add(issue.value)
         for a in result.alerts:
+            k = a.kind.value
+            self.alert_counts[k] = self.alert_counts.get(k, 0) + 1
+            if a.kind is AlertKind.HEALTH and a.severity <= Severity.WARNING:
+                self._health_raised += 1
             self.alerts.append(
                 SentAlert(
                     now_ns,
