@@ -57,7 +57,7 @@ def test_mavsdk_reads_the_emulators_position_and_heading():
     latest: dict[str, object] = {}
     try:
         with emulator_process(*_emulator_args(p_comp, p_gcs)) as proc:
-            system = sdk.first_autopilot(10.0)
+            system = sdk.first_autopilot(60.0)  # a bound: the emulator's process start
             assert system is not None, "MAVSDK saw no autopilot heartbeat from the emulator"
             assert system.get_system_id() == 1
             tel = Telemetry(system)
@@ -110,7 +110,7 @@ def test_mavsdk_ground_station_receives_the_companions_statustext():
     ]
     try:
         with emulator_process(*_emulator_args(p_comp, p_gcs)) as proc:
-            system = sdk.first_autopilot(10.0)
+            system = sdk.first_autopilot(60.0)  # a bound: the emulator's process start
             assert system is not None
             tel = Telemetry(system)
             tel.subscribe_status_text(lambda s, _: got.append((s.type, s.text)))

@@ -168,7 +168,9 @@ def _same_as_live(replayed: list[dict], live: list[dict], last_t_ns: int) -> Non
 
 def test_live_session_warned_and_acted(session):
     _, summary, live = session
-    assert summary.warnings >= 1, "the scenario should make the live monitor warn"
+    # A breach alert of either severity: on a loaded machine the first one can already be the
+    # CRITICAL (the breach predicted within 1 s), with no WARNING before it.
+    assert summary.warnings + summary.criticals >= 1, "the scenario should make the monitor warn"
     assert any(c["forecasts"] for c in live)
 
 
