@@ -42,8 +42,11 @@ def worktree(rev: str) -> Iterator[Path]:
 
 
 def tree_env(root: Path) -> dict:
-    """The environment that makes ``python -m ...`` import ``root``'s packages."""
+    """The environment that makes ``python -m ...`` import ``root``'s packages, with bytecode
+    cached as an installed package has it (PYTHONDONTWRITEBYTECODE, if set in the calling
+    shell, would make every start compile all our modules from source again)."""
     env = {**os.environ, "MAVLINK20": "1", "OMP_NUM_THREADS": "1"}
+    env.pop("PYTHONDONTWRITEBYTECODE", None)
     env["PYTHONPATH"] = os.pathsep.join([str(root), env.get("PYTHONPATH", "")]).rstrip(os.pathsep)
     return env
 

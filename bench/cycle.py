@@ -24,9 +24,10 @@ cycles; their per-sample cost is reported apart (``telemetry_sample_us_*``) and 
   monitor path (MAVLink bytes -> Decoder -> core), i.e. the share of one core at real time.
 - ``cpu_share_live``: the measured CPU share of that live process running in real time for
   ``--live-seconds`` (the product's own number, sockets and idle polling included).
-- ``startup_s``: wall time from starting ``companion --conn udpout:...`` (the shipped models,
-  default config) to the first HEARTBEAT it sends, median of ``--startup-runs``: imports,
-  config, loading and checking both models, opening the link.
+- ``startup_s``: wall time from starting ``companion --conn udpin:...`` (the shipped models,
+  default config; this process plays the autopilot) to the first HEARTBEAT it sends, median of
+  ``--startup-runs``: imports, config, loading and checking both models, opening the link;
+  ``startup_cpu_s``: that process's CPU time at that moment (robust to a loaded machine).
 - ``imports_torch``: whether that live process has torch loaded (read from its memory maps).
 
 ``--against REV``: the same measurements for commit REV (a temporary git worktree) and for
@@ -108,12 +109,15 @@ def default_profile():
     return default_config().action.profile
 
 
-def _startup_s(root: Path | None = None, timeout: float = 60.0) -> float:
+def _startup_s(root: Path | None = None, timeout: float = 60.0) -> tuple[float, float]:
     """Seconds from starting `companion --conn udpin:127.0.0.1:PORT` (the code of ``root``,
     else this checkout; the shipped models, the default config) to the first HEARTBEAT it
     sends. This process plays the autopilot: its heartbeat every 20 ms from the start (the
-    monitor announces itself once it has heard one)."""
+    monitor announces itself once it has heard one). Returns (wall s, the process's CPU s at
+    that moment: what the start-up costs without the other users of a shared machine)."""
     import socket
+
+    import psutil
 
     from bench.against import tree_env
 
@@ -145,7 +149,8 @@ def _startup_s(root: Path | None = None, timeout: float = 60.0) -> float:
                     and data[0] == 0xFD
                     and int.from_bytes(data[7:10], "little") == 0
                 ):
-                    return time.perf_counter() - t0
+                    wall = time.perf_counter() - t0
+                    return wall, sum(psutil.Process(p.pid).cpu_times()[:2])
             raise RuntimeError("no heartbeat from the monitor")
         finally:
             p.terminate()
@@ -223,9 +228,12 @@ def _live_numbers(args, root: Path | None = None) -> dict:
     out["cpu_share_live"] = round(share, 4)
     out["rss_mb"], out["uss_mb"] = round(rss[0], 1), round(rss[1], 1)
     out["imports_torch"] = torch_loaded
-    runs = sorted(_startup_s(root) for _ in range(args.startup_runs))
-    out["startup_s"] = round(runs[len(runs) // 2], 3)
-    out["startup_s_runs"] = [round(x, 3) for x in runs]
+    _startup_s(root)  # warm-up: bytecode written, files in the page cache, as on a device
+    runs = [_startup_s(root) for _ in range(args.startup_runs)]
+    walls, cpus = sorted(r[0] for r in runs), sorted(r[1] for r in runs)
+    out["startup_s"] = round(walls[len(walls) // 2], 3)
+    out["startup_cpu_s"] = round(cpus[len(cpus) // 2], 3)
+    out["startup_s_runs"] = [round(x, 3) for x in walls]
     return out
 
 
@@ -234,12 +242,14 @@ def _goals(out: dict) -> dict:
         "p99_le_2ms": out.get("p99_ms") is not None and out["p99_ms"] <= 2.0,
         "rss_le_120mib": out["rss_mb"] <= 120,
         "startup_le_1s": out.get("startup_s") is not None and out["startup_s"] <= 1.0,
+        # the same on the process's own CPU time (a loaded shared machine stretches wall time)
+        "startup_cpu_le_1s": out.get("startup_cpu_s") is not None and out["startup_cpu_s"] <= 1.0,
         "cpu_share_le_10pct": out["cpu_share_10hz"] <= 0.10,
     }
 
 
 KEYS = ("p50_ms", "p99_ms", "cpu_p50_ms", "cpu_p99_ms", "cpu_share_10hz", "rss_mb", "uss_mb")
-KEYS += ("cpu_share_live", "startup_s")
+KEYS += ("cpu_share_live", "startup_s", "startup_cpu_s")
 
 
 def _against(args) -> int:

@@ -11,6 +11,8 @@ from __future__ import annotations
 
 import io
 import os
+import sys
+import types
 
 DIALECT = "ardupilotmega"
 # Must precede the first pymavlink import anywhere in the process (MAVLINK.md). mavutil loads
@@ -18,6 +20,17 @@ DIALECT = "ardupilotmega"
 # ~0.3 s and ~10 MB more at start-up); ours is ardupilotmega.
 os.environ["MAVLINK20"] = "1"
 os.environ.setdefault("MAVLINK_DIALECT", DIALECT)
+
+
+class _NotLoaded(types.ModuleType):
+    def __getattr__(self, name: str):
+        raise ImportError("pymavlink's 'all' MAVLink 1 dialect is not loaded (mavlink_io/_mav.py)")
+
+
+# mavutil also imports the MAVLink 1 "all" dialect unconditionally, only so that PyInstaller
+# finds it (~50 ms and 4 MB at every start-up); we never use it: a placeholder stands in.
+if "pymavlink.dialects.v10.all" not in sys.modules:
+    sys.modules["pymavlink.dialects.v10.all"] = _NotLoaded("pymavlink.dialects.v10.all")
 
 from pymavlink import mavutil  # noqa: E402
 from pymavlink.dialects.v20 import ardupilotmega as mavlink  # noqa: E402

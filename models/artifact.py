@@ -26,6 +26,7 @@ from __future__ import annotations
 import hashlib
 import io
 import json
+import re
 import zipfile
 from collections.abc import Mapping
 from dataclasses import asdict
@@ -136,30 +137,69 @@ def _first_line(exc: BaseException) -> str:
     return (str(exc).strip().splitlines() or [type(exc).__name__])[0][:160]
 
 
+_NPY_MAGIC = b"\x93NUMPY"
+_DESCR = re.compile(r"'descr':\s*'([^']+)'")
+_FORTRAN = re.compile(r"'fortran_order':\s*(True|False)")
+_SHAPE = re.compile(r"'shape':\s*\(([^)]*)\)")
+
+
+def _npy(data: bytes) -> np.ndarray:
+    """One .npy member (format 1.0 to 3.0) as a writable array; ValueError unless it is a
+    plain numeric array. The header is parsed by pattern, not evaluated: numpy's own reader
+    compiles every header (ast.literal_eval), 0.1 s of start-up for the two shipped models."""
+    if data[:6] != _NPY_MAGIC:
+        raise ValueError("not a .npy array")
+    if data[6] == 1:
+        n, off = int.from_bytes(data[8:10], "little"), 10
+    elif data[6] in (2, 3):
+        n, off = int.from_bytes(data[8:12], "little"), 12
+    else:
+        raise ValueError(f".npy format version {data[6]}")
+    header = data[off : off + n].decode("latin1")
+    descr, fortran, shape = _DESCR.search(header), _FORTRAN.search(header), _SHAPE.search(header)
+    if not (descr and fortran and shape):
+        raise ValueError(f"unreadable .npy header {header[:60]!r}")
+    dtype = np.dtype(descr.group(1))
+    if dtype.hasobject:
+        raise ValueError("object arrays are not allowed")
+    dims = tuple(int(x) for x in shape.group(1).split(",") if x.strip())
+    count = int(np.prod(dims, dtype=np.int64))
+    flat = np.frombuffer(bytearray(data[off + n :]), dtype=dtype, count=count)
+    return flat.reshape(dims, order="F" if fortran.group(1) == "True" else "C")
+
+
+def _members(raw: bytes, p: Path) -> dict[str, bytes]:
+    """The archive's members by name (CRC-checked); ArtifactError if it is no ZIP."""
+    try:
+        with zipfile.ZipFile(io.BytesIO(raw)) as zf:
+            return {name: zf.read(name) for name in zf.namelist()}
+    except (zipfile.BadZipFile, OSError, ValueError, EOFError) as exc:
+        raise ArtifactError(
+            f"{p}: not a readable model file (corrupt or truncated: {_first_line(exc)})"
+        ) from None
+
+
 def read(path: str | Path) -> tuple[dict, dict[str, np.ndarray]]:
     """(meta, state) of a version-2 artifact, digest checked; ArtifactError otherwise."""
     p = resolve(path)
     if not p.is_file():
         raise ArtifactError(f"model file not found: {p}")
-    raw = p.read_bytes()
-    try:
-        names = zipfile.ZipFile(io.BytesIO(raw)).namelist()
-    except (zipfile.BadZipFile, OSError, ValueError) as exc:
-        raise ArtifactError(
-            f"{p}: not a readable model file (corrupt or truncated: {_first_line(exc)})"
-        ) from None
-    if HEADER + ".npy" not in names:
-        if any(n.endswith("data.pkl") for n in names):
+    members = _members(p.read_bytes(), p)
+    if HEADER + ".npy" not in members:
+        if any(n.endswith("data.pkl") for n in members):
             raise ArtifactError(
                 f"{p}: a torch model file (format version 1); this program reads version "
                 f"{FORMAT_VERSION}: convert it with `companion model convert {p} NEW.npz`"
             )
         raise ArtifactError(f"{p}: not a companion model file (expected format {FORMAT!r})")
     try:
-        with np.load(io.BytesIO(raw), allow_pickle=False) as npz:
-            header = json.loads(bytes(npz[HEADER]).decode())
-            state = {k[len(WEIGHTS) :]: npz[k] for k in npz.files if k.startswith(WEIGHTS)}
-    except (ValueError, OSError, zipfile.BadZipFile, UnicodeDecodeError, KeyError) as exc:
+        header = json.loads(_npy(members[HEADER + ".npy"]).tobytes().decode())
+        state = {
+            name[len(WEIGHTS) : -len(".npy")]: _npy(data)
+            for name, data in members.items()
+            if name.startswith(WEIGHTS) and name.endswith(".npy")
+        }
+    except (ValueError, UnicodeDecodeError) as exc:
         raise ArtifactError(
             f"{p}: not a readable model file (corrupt or truncated: {_first_line(exc)})"
         ) from None
