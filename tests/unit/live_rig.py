@@ -7,7 +7,7 @@ of closed-loop behaviour use harness/loopback.py (the emulator).
 
 The script: an aircraft taxis down KMWH 04 along the centreline with a gentle lateral sway
 (|cte| <= ``sway_m``), ``run_s`` per taxi run then ``rest_s`` standing still, over and over;
-HEARTBEAT 1 Hz, GLOBAL_POSITION_INT and ATTITUDE 10 Hz, GPS_RAW_INT 5 Hz, SYSTEM_TIME 1 Hz,
+HEARTBEAT 1 Hz, GLOBAL_POSITION_INT and ATTITUDE 10 Hz (or 10 / ``pos_every``), GPS_RAW_INT 5 Hz, SYSTEM_TIME 1 Hz,
 the estimator (NAMED_VALUE_FLOAT ACT_CTE/ACT_HE) 1 Hz, and a ground station's HEARTBEAT
 (system 255, component 190) forwarded at 1 Hz, as ArduPilot does. ``dead_reckon_s``: for the
 first seconds positions are dead-reckoned near 0 N 0 E with GPS fix_type 0 (ArduPilot before
@@ -69,6 +69,7 @@ class ScriptedAutopilot:
         sway_m: float = 0.8,
         dead_reckon_s: float = 0.0,
         gcs: bool = True,
+        pos_every: int = 1,
     ) -> None:
         self.link = link
         self.enc = Encoder(system, 1)
@@ -77,6 +78,7 @@ class ScriptedAutopilot:
         self.run_s, self.rest_s, self.speed, self.sway = run_s, rest_s, speed_mps, sway_m
         self.dead_reckon_s = dead_reckon_s
         self.gcs = gcs
+        self.pos_every = pos_every  # position and attitude every this many steps (1: 10 Hz)
         self.k = 0  # script steps (100 ms) since start
         self.boot_k = 0  # step of the last boot (time_boot_ms origin)
         self.silent = False  # nothing sent (a dead link), what arrives is lost
@@ -119,7 +121,10 @@ class ScriptedAutopilot:
         if k % 2 == 0:
             fix = 0 if dr else 3
             self._send(m.GpsRawInt(int(t * 1e6), fix, 0, 0, 0, 80, 120, 0, 0, 0 if dr else 14))
-        # 10 Hz: position and attitude
+        if k % self.pos_every:
+            self._finish_step(k, boot_ms, cte)
+            return
+        # 10 Hz (/ pos_every): position and attitude
         if dr:
             la, lo = 2300 + k, 2000 + k
         else:  # the script repeats (run period, sway period): the geodesy once per position
@@ -135,6 +140,9 @@ class ScriptedAutopilot:
             m.GlobalPositionInt(boot_ms, la, lo, 360000, 0, int(vn * 100), int(ve * 100), 0, cd)
         )
         self._send(m.AttitudeMsg(boot_ms, 0.0, 0.0, math.remainder(hdg, 2 * math.pi)))
+        self._finish_step(k, boot_ms, cte)
+
+    def _finish_step(self, k: int, boot_ms: int, cte: float) -> None:
         if k % 10 == 5:
             self._send(m.NamedValueFloat(boot_ms, "ACT_CTE", cte + 0.1))
             self._send(m.NamedValueFloat(boot_ms, "ACT_HE", 0.2))

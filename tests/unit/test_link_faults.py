@@ -26,7 +26,8 @@ def test_ground_station_sees_no_text_in_a_normal_start_up_an_hour_of_taxiing_and
     is not a glitch, a taxi run starting or ending is not news to the pilot. Before: 'Link: 5
     foreignHB' every 5 s, 'HEALTH GPS glitch rejected', 'HEALTH fusion diverged, reset' and
     two 'Taxi run N ...' texts per run."""
-    rig = Rig(dead_reckon_s=3.3)
+    # Positions at 5 Hz (ArduPilot's default SRx rate): half the cost of an hour at 10 Hz.
+    rig = Rig(dead_reckon_s=3.3, pos_every=2)
     rig.run_for(60.0)
     start_up = _pilot_texts(rig)
     rig.run_for(3600.0)

@@ -92,20 +92,21 @@ def test_study_writes_every_output_with_one_row_per_run(tmp_path, ds):
 
 
 def test_resume_runs_only_missing_stale_or_corrupt_trials(tmp_path, ds):
-    out = tmp_path / "study"
-    run_study(_config(ds), out, trial_fn=synthetic_trial, progress=False)
+    # Trials and rows are under test here, not tables and plots (their own tests below).
+    out, quick = tmp_path / "study", {"progress": False, "write_tables": False}
+    run_study(_config(ds), out, trial_fn=synthetic_trial, **quick)
     before = (out / "results.csv").read_text()
     files = sorted((out / "trials").glob("final-*.json"))
     files[0].unlink()
     files[1].write_text('{"trial_id": "half-writ')
     counting = Counting()
-    o = run_study(_config(ds), out, trial_fn=counting, progress=False)
+    o = run_study(_config(ds), out, trial_fn=counting, **quick)
     assert sorted(counting.calls) == sorted([files[0].stem, files[1].stem])
     assert o.ran == 2 and o.skipped == 70
     assert (out / "results.csv").read_text() == before  # same seeds, same rows
     # a changed config (more repetitions) runs only the new trials
     counting = Counting()
-    run_study(_config(ds, repetitions=4), out, trial_fn=counting, progress=False)
+    run_study(_config(ds, repetitions=4), out, trial_fn=counting, **quick)
     assert len(counting.calls) == 2 * 2 * 4 and all(c.endswith("-r3") for c in counting.calls)
 
 
@@ -139,15 +140,18 @@ def test_study_killed_mid_run_resumes_without_redoing_finished_trials(tmp_path, 
     finished = {p.stem for p in (out / "trials").glob("*.json")}
     assert 5 <= len(finished) < 72
     counting = Counting()
-    o = run_study(cfg, out, trial_fn=counting, progress=False)
+    o = run_study(cfg, out, trial_fn=counting, progress=False, write_tables=False)
     assert not finished & set(counting.calls)
     assert o.ran == 72 - len(finished) and len(read_rows(out / "results.csv")) == 48
 
 
 def test_tables_have_the_studys_sections_and_bold_the_best(tmp_path, ds):
+    from study.tables import write_tables
+
     out = tmp_path / "study"
-    run_study(_config(ds), out, trial_fn=synthetic_trial, progress=False)
-    md = (out / "tables.md").read_text()
+    cfg = _config(ds)
+    run_study(cfg, out, trial_fn=synthetic_trial, progress=False, write_tables=False)
+    md = write_tables(out, cfg, plot=False).read_text()  # the text; the plots: the test above
     for heading in ("## Hyper-parameters", "## RQ1", "RQ1 statistics", "## RQ2", "RQ2 statistics",
                     "## RQ3", "## RQ4", "Peak inference memory (MB)", "Mean latency (ms)"):  # fmt: skip
         assert heading in md, heading
