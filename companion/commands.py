@@ -209,9 +209,11 @@ def _run_live(args: argparse.Namespace, relay: _StopRelay) -> int:
     def on_cycle(result, t_ns):
         if not quiet or result.alerts or result.actions:
             print(format_cycle(result, t_ns), flush=True)
-        if save_adaptation is not None and any(
-            a.kind is AlertKind.EPISODE and "ended" in a.text for a in result.alerts
-        ):
+        if (
+            save_adaptation is not None
+            and not result.episode.active
+            and any(a.kind is AlertKind.EPISODE for a in result.alerts)
+        ):  # a taxi run ended this cycle (typed: the cycle's episode, not the alert's text)
             save_adaptation()  # after every taxi run: a crash loses at most the current one
 
     def on_event(t_ns, kind, detail):

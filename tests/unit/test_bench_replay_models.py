@@ -4,15 +4,16 @@ forecaster and reported those numbers as the replay speed."""
 
 from __future__ import annotations
 
+from replay.run import load_model as _load_model
+
 
 def _broken(spec):
+    """The shipped models fail to load; anything else loads as usual."""
     from models.errors import ArtifactError
 
     if spec.startswith("default:"):
         raise ArtifactError(f"{spec}: cannot read the artifact (truncated)")
-    from replay.run import load_model
-
-    return load_model(spec)
+    return _load_model(spec)
 
 
 def test_a_shipped_model_that_fails_to_load_is_an_error_not_a_fallback(monkeypatch, capsys):

@@ -59,12 +59,25 @@ def test_first_autopilot_stays_the_target_when_it_falls_silent_and_another_vehic
     """Rule: the autopilot learnt first is the only one commanded: a second vehicle (or a
     forged heartbeat) heard while ours is silent does not take over our HOLD. Before: after
     3 s of silence the monitor followed system 42 and sent its commands there."""
+    from mavlink_io.wire import PacketParser
+
     rig = Rig()
     rig.run_for(20.0)
+    sent = []  # everything the monitor sends from now on
+    send = rig.mon_link.send_raw
+    rig.mon_link.send_raw = lambda data, record=True: (sent.append(data), send(data, record))
     rig.ap.silent = True  # our autopilot's link goes quiet...
     _foreign_heartbeats(rig, 42, 10.0)  # ...while another vehicle talks
     summary = rig.close()
     assert summary.autopilot == (1, 1)
+    pkts = PacketParser().feed(b"".join(sent))
+    targets = {
+        p.fields()["target_system"]
+        for p in pkts
+        if p.name in ("COMMAND_LONG", "REQUEST_DATA_STREAM")
+    }
+    assert targets == {1}  # stream requests again and again, to our autopilot only
+    assert {(p.src_system, p.src_component) for p in pkts} == {(1, 191)}
     assert summary.link["retargets"] == 0 and summary.link["other_vehicles"] == 1
     assert [e[2] for e in rig.kinds("other-vehicle")] == ["system 42 component 1 ignored"]
     assert not [e for e in rig.kinds("autopilot") if "follow" in e[2]]
