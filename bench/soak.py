@@ -337,7 +337,7 @@ def main(argv=None) -> int:
         return 2
     from companion.app import load_forecasters
     from companion.config import default_config, load_config
-    from models.runtime import set_threads
+    from models.threads import set_threads
 
     set_threads(1)
     cfg = load_config(args.config) if args.config else default_config()

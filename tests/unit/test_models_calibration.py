@@ -95,7 +95,7 @@ def test_calibration_lives_in_the_artifact_and_load_applies_it(tmp_path):
     fc = _tiny()
     cal = fit(fc, CAL, None, data_info={"path": "cal.parquet"})
     assert cal.data["part"] == "all" and cal.data["seed"] == CAL.seed
-    path = save(fc, tmp_path / "m.pt", extra=cal.to_meta_entry())
+    path = save(fc, tmp_path / "m.npz", extra=cal.to_meta_entry())
     back = load(path)
     assert isinstance(back, CalibratedForecaster)
     assert back.calibration.data["path"] == "cal.parquet"
@@ -104,7 +104,7 @@ def test_calibration_lives_in_the_artifact_and_load_applies_it(tmp_path):
     want = np.maximum.accumulate(raw + cal.offsets, axis=-1)
     assert np.allclose(back.predict_batch(batch), want, atol=1e-9)
     assert np.allclose(back.predict(batch_window(batch)), want[0], atol=1e-6)
-    again = save(back, tmp_path / "again.pt")  # saving a calibrated model keeps it
+    again = save(back, tmp_path / "again.npz")  # saving a calibrated model keeps it
     assert np.allclose(load(again).calibration.offsets, back.calibration.offsets)
 
 
@@ -129,7 +129,7 @@ def test_calibration_that_does_not_fit_the_model_is_an_artifact_error(tmp_path):
     fc = _tiny()
     meta = fit(fc, CAL, Part.TEST).to_meta()
     meta["offsets"] = meta["offsets"][:2]  # h = 2 rows for an h = 3 model
-    path = save(fc, tmp_path / "bad.pt", extra={"calibration": meta})
+    path = save(fc, tmp_path / "bad.npz", extra={"calibration": meta})
     with pytest.raises(ArtifactError, match="calibration metadata"):
         load(path)
     with pytest.raises(ModelError):
@@ -159,8 +159,8 @@ def test_calibrate_command_writes_the_calibrated_artifact_and_refuses_training_d
     save_dataset(TEST, train_path)
     fc = _tiny()
     fc.meta["data_fingerprint"] = fingerprint(TEST)  # "trained" on TEST
-    model = save(fc, tmp_path / "m.pt")
-    out = tmp_path / "m_cal.pt"
+    model = save(fc, tmp_path / "m.npz")
+    out = tmp_path / "m_cal.npz"
     args = ["calibrate", "--model", str(model), "--out", str(out)]
     assert main([*args, "--data", str(cal_path)]) == 0
     summary = json.loads(capsys.readouterr().out)
