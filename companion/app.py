@@ -42,7 +42,8 @@ from companion.cyclelog import CycleLogWriter
 from companion.decisions import AlertKind, CycleResult, Requirement, Severity
 from companion.live_io import McapRecorder, TlogRecorder
 from companion.live_link import AutopilotWatch, LinkEvent, LinkFactory, ResilientLink
-from companion.live_summary import LiveSummary, SentAlert, format_cycle
+from companion.live_models import load_forecasters, warm_up
+from companion.live_summary import BadInputReport, LiveSummary, SentAlert, format_cycle
 from models.api import Forecaster
 
 __all__ = ["LiveMonitor", "LiveOptions", "LiveSummary", "format_cycle", "load_forecasters"]
@@ -74,14 +75,6 @@ class LiveOptions:
     record_mcap: str | None = None
 
 
-# Bad input a pilot is told about (a NOTICE every bad_input_report_s while it goes on), with its
-# short name; the rest of the decoder's counters are normal on a link and go to the log only.
-_PILOT_BAD = {
-    "bad_data": "bad",
-    "bad_signatures": "bad-signature (key?)",
-    "estimator_nan": "NaN est",
-}
-_LOG_BAD = {"no_fix_positions": "nofix", "foreign_messages": "foreign"}
 _SUMMARY_BAD = (
     "bad_data",
     "no_fix_positions",
@@ -232,7 +225,7 @@ class LiveMonitor:
         self._last_rx_wall: int | None = None
         self._report_every = int(opt.bad_input_report_s * 1e9)
         self._next_report = self._report_every
-        self._reported = dict.fromkeys((*_PILOT_BAD, *_LOG_BAD), 0)
+        self._bad = BadInputReport()
         self._next_flush = self._wall_ns() + int(_FLUSH_S * 1e9)
         self._outcomes_seen = 0  # this run's dispatcher starts empty
         self._event(0, "start", f"listening on {opt.conn}")
@@ -434,76 +427,8 @@ class LiveMonitor:
             self._event(now_ns, "action", text)
 
     def _report_bad_input(self, now_ns: int) -> None:
-        ds, reported = self._decoder.stats, self._reported
-        delta = {k: getattr(ds, k) - reported[k] for k in reported}
-        if not any(delta.values()):
-            return
-        for k in reported:
-            reported[k] = getattr(ds, k)
-        names = {**_PILOT_BAD, **_LOG_BAD}
-        text = "Link: " + " ".join(f"{v} {names[k]}" for k, v in delta.items() if v)
-        self._event(now_ns, "bad-input", text)
-        pilot = " ".join(f"{delta[k]} {n}" for k, n in _PILOT_BAD.items() if delta[k])
+        log, pilot = self._bad.delta(self._decoder.stats)
+        if log:
+            self._event(now_ns, "bad-input", log)
         if pilot:
-            self._dispatcher.transport.send_statustext(
-                int(Severity.NOTICE), "Link: " + pilot, now_ns
-            )
-
-
-def warm_up(forecasters: Mapping[Requirement, Forecaster], calls: int = 3) -> None:
-    """Run each forecaster on a neutral window ``calls`` times before the loop starts: the
-    first calls of a TorchScript model profile and optimise the graph (~100 ms each) and the
-    first NumPy engine call touches its weights and buffers, none of which may land on the
-    first live control cycles."""
-    import numpy as np
-
-    from models.api import Window
-
-    for f in forecasters.values():
-        sp = f.spec
-        k = sp.context_length
-        sch = sp.schema
-        w = Window(
-            np.zeros(k),
-            np.zeros((k, len(sch.past_real))),
-            np.zeros(len(sch.static_cat), dtype=np.int64),
-            np.zeros(len(sch.static_real)),
-        )
-        for _ in range(calls):
-            f.predict(w)
-
-
-def load_forecasters(
-    config: MonitorConfig, test_forecaster: bool = False
-) -> tuple[dict[Requirement, Forecaster], dict[str, str]]:
-    """The forecasters the config names (``requirements.<r>.model``: ``default:<r>`` = the
-    shipped artifact, or a path), keyed by requirement, and a {requirement: description} map
-    saying which model serves each (for logs and summaries).
-
-    ``test_forecaster`` substitutes companion.testing_forecaster's analytic trend model: for
-    plumbing tests only, and the description says so. A missing or mismatched artifact raises
-    models.errors.ArtifactError (one line on the CLI).
-    """
-    out: dict[Requirement, Forecaster] = {}
-    names: dict[str, str] = {}
-    for req in config.enabled_requirements:
-        if test_forecaster:
-            from companion.testing_forecaster import TrendForecaster
-
-            out[req] = TrendForecaster(req.value, min_sigma=0.15 if req is Requirement.CTE else 0.3)
-            names[req.value] = "analytic-trend (TEST ONLY, not a trained model)"
-            continue
-        from companion.slots import check_spec
-        from models.artifact import load, resolve
-        from models.errors import ArtifactError
-
-        spec = config.requirement(req).model
-        fc = load(spec)
-        why = check_spec(req, fc, config.policy_for(req).quantile)
-        if why:
-            raise ArtifactError(
-                f"{resolve(spec)}: cannot serve {req.value} with the monitor's live inputs: {why}"
-            )
-        out[req] = fc
-        names[req.value] = f"{fc.spec.kind} ({resolve(spec)})"
-    return out, names
+            self._dispatcher.transport.send_statustext(int(Severity.NOTICE), pilot, now_ns)

@@ -85,6 +85,36 @@ class LiveSummary:
         )
 
 
+class BadInputReport:
+    """What changed in the decoder's bad-input counters since the last report: a log line for
+    all of it, and the text for the pilot (a NOTICE STATUSTEXT) for what a pilot should know
+    (corrupt bytes, bad signatures, NaN estimates). Positions without a fix and telemetry of
+    other systems are normal on a link: the log only."""
+
+    PILOT = {
+        "bad_data": "bad",
+        "bad_signatures": "bad-signature (key?)",
+        "estimator_nan": "NaN est",
+    }
+    LOG = {"no_fix_positions": "nofix", "foreign_messages": "foreign"}
+
+    def __init__(self) -> None:
+        self._seen = dict.fromkeys((*self.PILOT, *self.LOG), 0)
+
+    def delta(self, stats) -> tuple[str | None, str | None]:
+        """(log line or None, pilot text or None) for ``stats`` (a DecoderStats) now."""
+        seen = self._seen
+        delta = {k: getattr(stats, k) - seen[k] for k in seen}
+        if not any(delta.values()):
+            return None, None
+        for k in seen:
+            seen[k] = getattr(stats, k)
+        names = {**self.PILOT, **self.LOG}
+        log = "Link: " + " ".join(f"{v} {names[k]}" for k, v in delta.items() if v)
+        pilot = " ".join(f"{delta[k]} {n}" for k, n in self.PILOT.items() if delta[k])
+        return log, ("Link: " + pilot) if pilot else None
+
+
 def format_cycle(result: CycleResult, t_ns: int | None = None) -> str:
     """One console line per cycle: time, per requirement the metric y, the forecast band
     (lowest to decision-quantile max over the horizon) and the policy state; alerts appended."""
