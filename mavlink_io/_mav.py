@@ -23,8 +23,12 @@ os.environ.setdefault("MAVLINK_DIALECT", DIALECT)
 
 
 class _NotLoaded(types.ModuleType):
+    # AttributeError, not ImportError: hasattr() and inspect.getmodule() (which torch runs over
+    # every module in sys.modules at import) must see a module that simply lacks the name.
     def __getattr__(self, name: str):
-        raise ImportError("pymavlink's 'all' MAVLink 1 dialect is not loaded (mavlink_io/_mav.py)")
+        raise AttributeError(
+            f"pymavlink's 'all' MAVLink 1 dialect is not loaded (mavlink_io/_mav.py): {name}"
+        )
 
 
 # mavutil also imports the MAVLink 1 "all" dialect unconditionally, only so that PyInstaller
