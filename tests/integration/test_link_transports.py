@@ -111,6 +111,17 @@ def test_serial_adapter_unplugged_and_plugged_back_is_reported_and_reopened(tmp_
     assert mon.count("link-error", "reopen failed") == 1  # said once, retried quietly
 
 
+def test_a_link_that_cannot_be_opened_at_start_up_is_one_line_and_status_2(tmp_path, capsys):
+    """Rule: only a link that worked is retried; a device missing at start-up is a mistake the
+    user must see at once (under systemd: in the journal, restarted after RestartSec)."""
+    from cli.main import main
+
+    dev = tmp_path / "ttyNOPE"
+    assert main(["--conn", f"{dev}:57600", "--test-forecaster", "--quiet"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and err[0].startswith("companion: error: cannot open MAVLink link")
+
+
 def _server(port: int = 0) -> socket.socket:
     s = socket.socket(socket.AF_INET, socket.SOCK_STREAM)
     s.setsockopt(socket.SOL_SOCKET, socket.SO_REUSEADDR, 1)

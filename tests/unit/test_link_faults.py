@@ -49,9 +49,12 @@ def test_ground_station_sees_no_text_in_a_normal_start_up_an_hour_of_taxiing_and
 
 # -- identity: the autopilot we command ------------------------------------------------------
 def _foreign_heartbeats(rig: Rig, system: int, seconds: float, mav_type: int = 10) -> None:
+    """Another vehicle on the link: its heartbeat and position (100 m off) once a second."""
     enc = Encoder(system, 1)
-    for _ in range(int(seconds)):
+    for k in range(int(seconds)):
         rig.mon_link._inbox.append(enc.encode(m.Heartbeat(mav_type, 3, 129, 4, 4)))
+        gpi = m.GlobalPositionInt(5000 + 1000 * k, 471978900, -1193316000, 360000, 0, 0, 0, 0, 0)
+        rig.mon_link._inbox.append(enc.encode(gpi))
         rig.run_for(1.0)
 
 
