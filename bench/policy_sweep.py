@@ -47,8 +47,12 @@ GRID = {
     "intervene_cycles": (1, 2),
     "intervene_within_s": (0.0, 1.0, 2.0),
     "he_intervene": (True, False),
+    "cooldown_s": (10.0,),
+    "hysteresis_cycles": (5,),
+    "he_quantile": (0.0,),  # he's own decision quantile (requirements.he.policy); 0: "quantile"
 }
-_NOT_POLICY = ("he_intervene",)  # RequirementConfig.intervene of he, not a PolicyConfig field
+# Not PolicyConfig fields: RequirementConfig.intervene of he, he's own decision quantile
+_NOT_POLICY = ("he_intervene", "he_quantile")
 
 
 def record(seed, scenario, cfg, forecasters):
@@ -89,9 +93,9 @@ def _requantile(f, q: float):
     )  # fmt: skip
 
 
-def replay_policy(rows, pcfg, he_intervene: bool = True):
+def replay_policy(rows, pcfg, he_intervene: bool = True, he_pcfg=None):
     """(alerts [(t_s, kind, req)], first action (t_s, req) or None, number of action
-    requests) under policy ``pcfg``."""
+    requests) under policy ``pcfg`` (he under ``he_pcfg`` when given)."""
     from companion.policy import RequirementPolicy
 
     pols = {}
@@ -107,8 +111,9 @@ def replay_policy(rows, pcfg, he_intervene: bool = True):
             pol = pols.get(req)
             if pol is None:
                 act = he_intervene or req.value != "he"
-                pol = pols[req] = RequirementPolicy(req, pcfg, act)
-            _d, al, acts = pol.step(t_ns, _requantile(f, pcfg.quantile), m, reason)
+                own = he_pcfg if he_pcfg is not None and req.value == "he" else pcfg
+                pol = pols[req] = RequirementPolicy(req, own, act)
+            _d, al, acts = pol.step(t_ns, _requantile(f, pol.cfg.quantile), m, reason)
             alerts.extend((a.t_ns / 1e9, a.kind.value, req.value) for a in al)
             if acts:
                 n_req += len(acts)
@@ -144,20 +149,30 @@ def _onset(alerts, req: str, t_v: float):
 
 
 def score(
-    recs, pcfg, action: str, min_forecastable_s: float, cache: dict, he_intervene: bool = True
+    recs,
+    pcfg,
+    action: str,
+    min_forecastable_s: float,
+    cache: dict,
+    he_intervene: bool = True,
+    he_quantile: float = 0.0,
 ) -> dict:
     from harness.sim_driver import world_outcome
 
+    he_pcfg = dataclasses.replace(pcfg, quantile=he_quantile) if he_quantile > 0 else None
     res = {"cte": [0, 0, []], "he": [0, 0, []]}  # preventable, prevented, leads
     nominal_h = 0.0
     false_int = false_warn = 0
+    false_by_req = {"cte": 0, "he": 0}
     for seed, sc, run, rows in recs:
-        alerts, first, n_req = replay_policy(rows, pcfg, he_intervene)
+        alerts, first, n_req = replay_policy(rows, pcfg, he_intervene, he_pcfg)
         off = {"cte": run.first_cte_violation_s, "he": run.first_he_violation_s}
         if off["cte"] is None and off["he"] is None:
             nominal_h += run.duration_s / 3600
             false_int += n_req  # every request, as if the operator resumed after each
             false_warn += warning_onsets(alerts)
+            for r in false_by_req:
+                false_by_req[r] += warning_onsets([a for a in alerts if a[2] == r])
             continue
         if first is None:
             on = off
@@ -178,6 +193,7 @@ def score(
                 res[r][2].append(t_v - o)
     out = {k: getattr(pcfg, k) for k in GRID if k not in _NOT_POLICY}
     out["he_intervene"] = he_intervene
+    out["he_quantile"] = he_quantile or pcfg.quantile
     for r, (n, k, leads) in res.items():
         out[f"{r}_preventable"] = n
         out[f"{r}_share_prevented"] = round(k / n, 3) if n else None
@@ -185,6 +201,8 @@ def score(
     out["nominal_hours"] = round(nominal_h, 3)
     out["false_interventions_per_hour"] = round(false_int / nominal_h, 2) if nominal_h else None
     out["false_warnings_per_hour"] = round(false_warn / nominal_h, 2) if nominal_h else None
+    for r, n in false_by_req.items():
+        out[f"{r}_false_warnings_per_hour"] = round(n / nominal_h, 2) if nominal_h else None
     return out
 
 
@@ -199,18 +217,23 @@ def sweep(recs, cfg, actions, min_forecastable_s: float, top: int, grid_axes=Non
     for recorded scenarios."""
     from tqdm import tqdm
 
+    from companion.decisions import Requirement
+
     axes = grid_axes or GRID
     combos = list(itertools.product(*axes.values()))
     per_action = {}
     for action in actions:
         cache: dict = {}
-        current = score(recs, cfg.policy, action, min_forecastable_s, cache, cfg.he.intervene)
+        he_q = cfg.policy_for(Requirement.HE).quantile
+        cur = cfg.policy_for(Requirement.CTE)
+        current = score(recs, cur, action, min_forecastable_s, cache, cfg.he.intervene, he_q)
         grid = []
         for combo in tqdm(combos, desc=f"policies ({action})", file=sys.stderr):
             kw = dict(zip(axes, combo, strict=True))
             he_int = kw.pop("he_intervene")
-            pcfg = dataclasses.replace(cfg.policy, **kw)
-            grid.append(score(recs, pcfg, action, min_forecastable_s, cache, he_int))
+            he_quantile = kw.pop("he_quantile")
+            pcfg = dataclasses.replace(cur, **kw)
+            grid.append(score(recs, pcfg, action, min_forecastable_s, cache, he_int, he_quantile))
         grid.sort(key=_rank)
         # The quietest policy that still prevents >= 90 % of the cte violations.
         ok90 = [r for r in grid if (r["cte_share_prevented"] or 0) >= 0.9]
@@ -262,7 +285,7 @@ def main(argv=None) -> int:
         if key not in GRID or not values:
             p.error(f"--grid {item!r}: expected KEY=V1,V2 with KEY one of {', '.join(GRID)}")
         cast = (lambda v: v.lower() in ("1", "true")) if key == "he_intervene" else float
-        if key in ("debounce_cycles", "intervene_cycles"):
+        if key in ("debounce_cycles", "intervene_cycles", "hysteresis_cycles"):
             cast = int
         axes[key] = tuple(cast(v) for v in values.split(","))
 

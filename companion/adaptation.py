@@ -77,7 +77,8 @@ class QuantileTracker:
     """Conformal quantile tracking of one requirement's decision quantile (module docstring).
 
     ``h`` steps of ``dt_s`` seconds, target level ``q``; ``step`` (0: measure only) and
-    ``bound`` in requirement units."""
+    ``bound`` in requirement units. Plain Python lists inside: h is a handful, and scalar
+    access to NumPy arrays costs more than the arithmetic here."""
 
     def __init__(self, h: int, dt_s: float, q: float, step: float, bound: float) -> None:
         if not (h >= 1 and dt_s > 0 and 0 < q < 1 and step >= 0 and bound >= 0):
@@ -88,26 +89,27 @@ class QuantileTracker:
         self.alpha = 1.0 - q
         self._dt_ns = int(round(dt_s * 1e9))
         self._gap_ns = 2 * self._dt_ns
-        self.offsets = np.zeros(h)
+        self._set([0.0] * h)
         self.updates = 0
         self.misses = 0
-        # pending forecasts: [t_ns, adapted tail (h,), next step index j (0-based)]
+        # pending forecasts: [t_ns, adapted tail (list of h), next step index j (0-based)]
         self._pending: deque[list] = deque()
         self._last: tuple[int, float] | None = None  # previous observation (t_ns, y)
 
+    def _set(self, offsets: list[float]) -> None:
+        self._off = offsets
+        self._off_arr = np.asarray(offsets, dtype=np.float64)
+        b = self.bound
+        self.saturated = self.step > 0 and any(abs(o) >= b - 1e-12 for o in offsets)
+
     @property
-    def saturated(self) -> bool:
-        """An offset is at its bound (cheap: read by the core's health check every cycle)."""
-        return self.step > 0 and bool(np.abs(self.offsets).max() >= self.bound - 1e-12)
+    def offsets(self) -> np.ndarray:
+        """The current per-step offsets, shape (h,) (a copy)."""
+        return self._off_arr.copy()
 
     def state(self) -> TrackerState:
         return TrackerState(
-            self.q,
-            self.step,
-            self.bound,
-            tuple(float(o) for o in self.offsets),
-            self.updates,
-            self.misses,
+            self.q, self.step, self.bound, tuple(self._off), self.updates, self.misses
         )
 
     def restore(self, s: TrackerState) -> None:
@@ -117,13 +119,19 @@ class QuantileTracker:
                 f"adaptation state for q={s.q}, h={len(s.offsets)}; this model: q={self.q}, "
                 f"h={self.h}"
             )
-        self.offsets = np.clip(np.asarray(s.offsets, np.float64), -self.bound, self.bound)
+        b = self.bound
+        self._set([min(b, max(-b, float(o))) for o in s.offsets])
         self.updates, self.misses = int(s.updates), int(s.misses)
         self.break_run()
 
+    def set_offsets(self, offsets) -> None:
+        """Replace the offsets (clipped to the bound), e.g. in tests and tools."""
+        b = self.bound
+        self._set([min(b, max(-b, float(o))) for o in offsets])
+
     def reset(self) -> None:
         """Forget everything learnt (offsets 0, counts 0)."""
-        self.offsets = np.zeros(self.h)
+        self._set([0.0] * self.h)
         self.updates = self.misses = 0
         self.break_run()
 
@@ -134,11 +142,11 @@ class QuantileTracker:
 
     def adapt(self, tail: np.ndarray) -> np.ndarray:
         """The decision quantile's forecast (h,) with the current offsets added."""
-        return tail + self.offsets
+        return tail + self._off_arr
 
     def issued(self, t_ns: int, adapted_tail: np.ndarray) -> None:
         """Remember the adapted forecast made at ``t_ns`` to score it as its steps elapse."""
-        self._pending.append([t_ns, np.array(adapted_tail, dtype=np.float64), 0])
+        self._pending.append([t_ns, adapted_tail.tolist(), 0])
 
     def observe(self, t_ns: int, y: float) -> None:
         """The realised metric ``y`` at cycle time ``t_ns`` (non-decreasing): score every
@@ -157,23 +165,30 @@ class QuantileTracker:
         if span > self._gap_ns:  # a gap: the bracket would be a guess
             self._pending.clear()
             return
-        dt = self._dt_ns
+        dt, h = self._dt_ns, self.h
+        changed = False
         for p in self._pending:
-            while p[2] < self.h:
-                target = p[0] + (p[2] + 1) * dt
+            t_issue, tail, j = p
+            while j < h:
+                target = t_issue + (j + 1) * dt
                 if target > t_ns:
                     break
                 if target >= t0:
                     y_t = y0 + (y - y0) * (target - t0) / span
-                    self._update(p[2], bool(y_t > p[1][p[2]]))
-                p[2] += 1
-        while self._pending and self._pending[0][2] >= self.h:
+                    self._update(j, y_t > tail[j])
+                    changed = True
+                j += 1
+            p[2] = j
+        while self._pending and self._pending[0][2] >= h:
             self._pending.popleft()
+        if changed and self.step > 0:
+            self._set(self._off)
 
     def _update(self, j: int, miss: bool) -> None:
         self.updates += 1
         if miss:
             self.misses += 1
         if self.step > 0:
-            o = float(self.offsets[j]) + self.step * ((1.0 if miss else 0.0) - self.alpha)
-            self.offsets[j] = min(self.bound, max(-self.bound, o))
+            o = self._off[j] + self.step * ((1.0 if miss else 0.0) - self.alpha)
+            b = self.bound
+            self._off[j] = b if o > b else (-b if o < -b else o)

@@ -132,7 +132,8 @@ def test_live_start_continues_resets_or_refuses_the_persisted_state(tmp_path):
         return core, save
 
     core, save = start()
-    core._slots[0].tracker.offsets[:] = 0.4  # as if learnt
+    tr = core._slots[0].tracker
+    tr.set_offsets([0.4] * tr.h)  # as if learnt
     save()
     again, _ = start()
     assert again.adaptation_states()[0][1].offsets[0] == pytest.approx(0.4)
