@@ -45,6 +45,12 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     )
     p.add_argument("--config", metavar="YAML", help="monitor.yaml (default: built-in defaults)")
     p.add_argument(
+        "--adaptation-state",
+        metavar="JSON",
+        help="start the decision thresholds' adaptation from this state (a live run's "
+        "OUT.adaptation.json, as it was when the logged run began); default: afresh",
+    )
+    p.add_argument(
         "--threads",
         type=int,
         default=1,
@@ -93,8 +99,25 @@ def _replay(args: argparse.Namespace) -> int:
 
         set_threads(args.threads)
     forecasters = load_forecasters(cfg, args.model)
+    adaptation = None
+    if args.adaptation_state:
+        from pathlib import Path
+
+        from companion.adaptation_store import load_states, model_identity
+        from replay.errors import ReplayError
+
+        if not Path(args.adaptation_state).is_file():
+            raise ReplayError(f"--adaptation-state {args.adaptation_state}: no such file")
+        ids = {r: model_identity(f) for r, f in forecasters.items()}
+        adaptation = load_states(args.adaptation_state, ids)
     summary = run_replay(
-        args.files, cfg, forecasters, report=args.report, speed=args.speed, progress=args.progress
+        args.files,
+        cfg,
+        forecasters,
+        report=args.report,
+        speed=args.speed,
+        progress=args.progress,
+        adaptation=adaptation,
     )
     print(json.dumps(json_ready(summary), allow_nan=False))
     return 0

@@ -115,9 +115,11 @@ def replay_source(
     forecasters: Mapping[Requirement, Forecaster],
     speed: float | None = None,
     progress: bool | None = False,
+    adaptation: Mapping | None = None,
 ) -> ReplayRun:
     """Replay one opened source through a fresh core. ``progress``: a tqdm bar over the file's
-    bytes (None: only when stderr is a terminal)."""
+    bytes (None: only when stderr is a terminal). ``adaptation``: {Requirement: TrackerState}
+    the core starts from (a live run's persisted state, companion/adaptation_store.py)."""
     for f in forecasters.values():
         # Sampling forecasters (DeepAR) draw noise from a generator: restart it so a log's
         # result does not depend on the logs replayed before it in this process.
@@ -125,6 +127,11 @@ def replay_source(
         if reseed is not None:
             reseed()
     core = make_core(config, forecasters)
+    if adaptation:
+        try:
+            core.restore_adaptation(adaptation)
+        except ValueError as exc:
+            raise ReplayError(f"adaptation state: {exc}") from None
     truth = TruthBuilder()
     bar = None
     if progress is not False:
@@ -176,7 +183,8 @@ def replay_file(
     forecasters: Mapping[Requirement, Forecaster],
     speed: float | None = None,
     progress: bool | None = False,
+    adaptation: Mapping | None = None,
 ) -> ReplayRun:
     """Open ``path`` with :func:`make_source` (estimator mapping from ``config``) and replay it."""
     source = make_source(path, config.mavlink.estimator)
-    return replay_source(source, config, forecasters, speed, progress)
+    return replay_source(source, config, forecasters, speed, progress, adaptation)

@@ -118,9 +118,11 @@ def run_replay(
     report: str | None = None,
     speed: float | None = None,
     progress: bool | None = None,
+    adaptation=None,
 ) -> dict:
     """Replay every file; write the reports when ``report`` is a folder. Returns the summary
-    (the file's own for one file, the aggregate for several)."""
+    (the file's own for one file, the aggregate for several). ``adaptation``: the state every
+    file's core starts from (see replay.driver.replay_source)."""
     from replay.driver import replay_file
     from replay.report import aggregate, summarize, write_config, write_json
 
@@ -130,7 +132,9 @@ def run_replay(
     dirs = _unique_dirs(files, root) if root is not None and len(files) > 1 else None
     summaries = []
     for i, f in enumerate(files):
-        run = replay_file(f, cfg, forecasters, speed=speed, progress=progress)
+        run = replay_file(
+            f, cfg, forecasters, speed=speed, progress=progress, adaptation=adaptation
+        )
         s = summarize(run, cfg, forecasters)
         summaries.append(s)
         if root is not None:

@@ -153,3 +153,23 @@ def test_summary_reports_event_level_alarm_metrics_consistent_with_scoring(log, 
         assert ev["horizon_s"] == d["horizon_s"], r
     assert s["timeline"]["duration_s"] <= run.log_duration_s + 1e-9
     assert any(d["events"]["warnings"] for d in s["requirements"].values())
+
+
+def test_replay_starts_from_a_given_adaptation_state(log, setup):
+    """Rule: replay restores the live run's persisted adaptation state before the first sample,
+    so a recorded run that continued a learnt state replays to the same decisions."""
+    import dataclasses
+
+    from companion.adaptation import TrackerState
+
+    cfg, fc = setup
+    pol = dataclasses.replace(cfg.policy, adapt_step=0.05, adapt_bound=2.0)
+    cfg = dataclasses.replace(cfg, policy=pol)
+    fresh = replay_file(log, cfg, fc)
+    h = fc[Requirement.CTE].spec.horizon
+    start = {Requirement.CTE: TrackerState(cfg.policy.quantile, 0.05, 2.0, (1.5,) * h, 500, 2)}
+    cont = replay_file(log, cfg, fc, adaptation=start)
+    f0 = next(c.forecast(Requirement.CTE) for c in fresh.cycles if c.forecast(Requirement.CTE))
+    f1 = next(c.forecast(Requirement.CTE) for c in cont.cycles if c.forecast(Requirement.CTE))
+    assert f1.tail == pytest.approx(f0.tail + 1.5)  # the first forecast: the restored offsets
+    assert dict(cont.cycles[-1].adaptation)[Requirement.CTE].updates > 500
