@@ -50,9 +50,10 @@ GRID = {
     "cooldown_s": (10.0,),
     "hysteresis_cycles": (5,),
     "he_quantile": (0.0,),  # he's own decision quantile (requirements.he.policy); 0: "quantile"
+    "he_debounce_cycles": (0,),  # he's own debounce; 0: "debounce_cycles"
 }
 # Not PolicyConfig fields: RequirementConfig.intervene of he, he's own decision quantile
-_NOT_POLICY = ("he_intervene", "he_quantile")
+_NOT_POLICY = ("he_intervene", "he_quantile", "he_debounce_cycles")
 
 
 def record(seed, scenario, cfg, forecasters):
@@ -156,10 +157,15 @@ def score(
     cache: dict,
     he_intervene: bool = True,
     he_quantile: float = 0.0,
+    he_debounce: int = 0,
 ) -> dict:
     from harness.sim_driver import world_outcome
 
-    he_pcfg = dataclasses.replace(pcfg, quantile=he_quantile) if he_quantile > 0 else None
+    he_pcfg = dataclasses.replace(
+        pcfg,
+        quantile=he_quantile or pcfg.quantile,
+        debounce_cycles=he_debounce or pcfg.debounce_cycles,
+    )
     res = {"cte": [0, 0, []], "he": [0, 0, []]}  # preventable, prevented, leads
     nominal_h = 0.0
     false_int = false_warn = 0
@@ -193,7 +199,8 @@ def score(
                 res[r][2].append(t_v - o)
     out = {k: getattr(pcfg, k) for k in GRID if k not in _NOT_POLICY}
     out["he_intervene"] = he_intervene
-    out["he_quantile"] = he_quantile or pcfg.quantile
+    out["he_quantile"] = he_pcfg.quantile
+    out["he_debounce_cycles"] = he_pcfg.debounce_cycles
     for r, (n, k, leads) in res.items():
         out[f"{r}_preventable"] = n
         out[f"{r}_share_prevented"] = round(k / n, 3) if n else None
@@ -224,16 +231,19 @@ def sweep(recs, cfg, actions, min_forecastable_s: float, top: int, grid_axes=Non
     per_action = {}
     for action in actions:
         cache: dict = {}
-        he_q = cfg.policy_for(Requirement.HE).quantile
+        he_p = cfg.policy_for(Requirement.HE)
         cur = cfg.policy_for(Requirement.CTE)
-        current = score(recs, cur, action, min_forecastable_s, cache, cfg.he.intervene, he_q)
+        current = score(
+            recs, cur, action, min_forecastable_s, cache, cfg.he.intervene, he_p.quantile,
+            he_p.debounce_cycles,
+        )  # fmt: skip
         grid = []
         for combo in tqdm(combos, desc=f"policies ({action})", file=sys.stderr):
             kw = dict(zip(axes, combo, strict=True))
             he_int = kw.pop("he_intervene")
-            he_quantile = kw.pop("he_quantile")
+            he_q, he_d = kw.pop("he_quantile"), kw.pop("he_debounce_cycles")
             pcfg = dataclasses.replace(cur, **kw)
-            grid.append(score(recs, pcfg, action, min_forecastable_s, cache, he_int, he_quantile))
+            grid.append(score(recs, pcfg, action, min_forecastable_s, cache, he_int, he_q, he_d))
         grid.sort(key=_rank)
         # The quietest policy that still prevents >= 90 % of the cte violations.
         ok90 = [r for r in grid if (r["cte_share_prevented"] or 0) >= 0.9]
@@ -285,7 +295,12 @@ def main(argv=None) -> int:
         if key not in GRID or not values:
             p.error(f"--grid {item!r}: expected KEY=V1,V2 with KEY one of {', '.join(GRID)}")
         cast = (lambda v: v.lower() in ("1", "true")) if key == "he_intervene" else float
-        if key in ("debounce_cycles", "intervene_cycles", "hysteresis_cycles"):
+        if key in (
+            "debounce_cycles",
+            "intervene_cycles",
+            "hysteresis_cycles",
+            "he_debounce_cycles",
+        ):
             cast = int
         axes[key] = tuple(cast(v) for v in values.split(","))
 

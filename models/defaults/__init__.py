@@ -2,7 +2,9 @@
 evaluation reports ``*.eval.json``; load them with ``models.load_default(target)``.
 
 Both are TFTs (preset ``medium``, state 64) trained on ``companion dataset generate --seed 0``
-(1,996 scenarios) and evaluated on seed 1, one CPU thread:
+(1,996 scenarios), calibrated (split-conformal, models/calibration.py) on seed 2 and evaluated
+on seed 3 (``*.eval.json``: coverage before/after calibration, window and event metrics), one
+CPU thread:
 
 - ``tft_cte.pt``: h = 5, cm = 2 (10 s of context), past inputs the estimator's outputs plus
   the fused state oriented toward the nearer edge (models.api.DERIVED_PAST_REAL)::
@@ -11,10 +13,23 @@ Both are TFTs (preset ``medium``, state 64) trained on ``companion dataset gener
           --context-multiplier 2 --preset medium --epochs 100 --lr 0.002 --patience 6 \\
           --max-val-windows 8000 --steps-per-epoch 200 --max-minutes 10 --y-noise-std 0.4 \\
           --threads 1 --past-real cte_est_m,he_est_deg,he_out_deg,cte_est_out_m,he_est_out_deg \\
-          --eval-data act_seed1.parquet --out tft_cte.pt
+          --eval-data act_seed1.parquet --out tft_cte_raw.pt
 
   Why (docs/CLOSED_LOOP.md): the study's inputs (the estimator's signed outputs beside the
   unsigned |cte| - 5) do not tell the model which edge it is near, so it cannot see whether
   the aircraft is heading for it; the 3 s horizon left the HOLD too little time.
-- ``tft_he.pt``: the study's inputs, h = 3, cm = 3, ``--y-noise-std 0.6``, an 8-minute budget.
+- ``tft_he.pt``: h = 2, cm = 3 (6 s of context), past inputs the estimator's outputs plus the
+  estimates and the fused cte oriented toward the heading limit the nose is nearer (issue 12,
+  docs/ALARMS.md: chosen on seed 1 among h 2/3, cm 3/5, with and without those inputs)::
+
+      companion train --model tft --target he --data act_seed0.parquet --horizon 2 \\
+          --context-multiplier 3 --preset medium --epochs 100 --lr 0.002 --patience 6 \\
+          --max-val-windows 8000 --steps-per-epoch 200 --max-minutes 12 --y-noise-std 0.6 \\
+          --threads 1 --past-real cte_est_m,he_est_deg,he_est_hdg_deg,cte_est_hdg_m,cte_hdg_m \\
+          --eval-data act_seed1.parquet --out tft_he_raw.pt
+
+Then each (its weights unchanged)::
+
+      companion calibrate --model tft_<r>_raw.pt --data act_seed2.parquet --out tft_<r>.pt
+      companion evaluate --model tft_<r>.pt --data act_seed3.parquet --json > tft_<r>.eval.json
 """

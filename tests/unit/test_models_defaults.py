@@ -19,7 +19,7 @@ def test_default_model_loads_and_forecasts_noncrossing_quantiles(target):
     same = models.load(f"default:{target}", schema=fc.spec.schema)
     spec = fc.spec
     assert spec.schema.target == FeatureSchema.for_target(target).target
-    h, cm = {"cte": (5, 2), "he": (3, 3)}[target]  # models/defaults/__init__.py
+    h, cm = {"cte": (5, 2), "he": (2, 3)}[target]  # models/defaults/__init__.py
     assert (spec.kind, spec.target, spec.horizon, spec.context_multiplier) == ("tft", target, h, cm)
     assert spec.quantiles == QUANTILES and same.spec == spec
     k = spec.context_length
@@ -40,6 +40,12 @@ def test_default_model_ships_its_evaluation_on_an_unseen_seed(target):
     meta = torch.load(DEFAULTS_DIR / f"tft_{target}.pt", weights_only=True)["meta"]
     assert report["data"]["seed"] != meta["data_seed"]  # held-out seed, never trained on
     assert set(report["violation"]) == {"0.5", "0.95", "0.975", "0.995"}
+    # calibrated on a third seed (neither training nor evaluation), coverage within 1 point
+    cal = meta["calibration"]["data"]
+    assert cal["seed"] not in (meta["data_seed"], report["data"]["seed"])
+    assert report["calibration"]["seed"] == cal["seed"]
+    for q in ("0.5", "0.95", "0.975", "0.995"):
+        assert abs(report["coverage"]["calibrated"][q] - float(q)) <= 0.01, q
     assert (DEFAULTS_DIR / f"tft_{target}.pt").stat().st_size < 8 * 2**20
 
 

@@ -5,7 +5,10 @@ of a seed-0 state-160 TFT, recorded with the module code before the inference re
 d717e27): the reparametrised module (contexts projected once per episode, variables-first
 grouped GRNs, folded attention maps) must reproduce them, eager and optimised.
 The shipped cte model's windows and outputs were re-recorded when it was replaced (stop 9:
-h = 5, k = 10, oriented inputs), with its eager outputs from the code of that commit.
+h = 5, k = 10, oriented inputs), with its eager outputs from the code of that commit; the
+shipped he model's likewise (issue 12: h = 2, k = 6, heading-oriented inputs). Both are the
+raw models: the shipped files' split-conformal calibration (models/calibration.py, tested
+there) is an additive shift on top.
 
 Tolerances: the recorded outputs are one float32 evaluation (on the machine that recorded
 them), ours another; each lies within LAMBDA * sigma of the float64 function (sigma: the float32
@@ -41,7 +44,8 @@ _FIELDS = ("y_past", "past_real", "static_cat", "static_real")
 
 def _batch(model: str = "") -> WindowBatch:
     """The six reference windows; a model with its own window and inputs (the shipped cte model:
-    k = 10, five past inputs) has its own, stored under ``default_cte_<field>``."""
+    k = 10, five past inputs; the he model: k = 6, five) has its own, under
+    ``default_<target>_<field>``."""
     pre = f"{model}_" if model and f"{model}_y_past" in REF.files else ""
     return WindowBatch(*(REF[pre + f] for f in _FIELDS))
 
@@ -55,7 +59,7 @@ def _windows(model: str = ""):
 
 @pytest.mark.parametrize("target", ["cte", "he"])
 def test_shipped_default_reproduces_its_recorded_outputs_eager_and_optimised(target):
-    fc = models.load_default(target)
+    fc = models.load_default(target, calibrated=False)
     n = 3  # of the six windows: sigma costs ~1 s a window
     want = REF[f"default_{target}"][:n]
     batch = WindowBatch(*(x[:n] for x in _batch(f"default_{target}")))
