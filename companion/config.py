@@ -168,10 +168,21 @@ class MavlinkConfig:
 @dataclass(frozen=True)
 class MonitorConfig:
     runway: Runway = KMWH_04
-    cte: RequirementConfig = RequirementConfig(Requirement.CTE, model="default:cte")
+    # Each requirement's own decision quantile, debounce and online adaptation (docs/ALARMS.md:
+    # chosen on seeds 7000-7149 with bench.policy_sweep, adaptation with bench.shifted_worlds).
+    cte: RequirementConfig = RequirementConfig(
+        Requirement.CTE,
+        model="default:cte",
+        policy=PolicyConfig(quantile=0.975, adapt_step=0.1, adapt_bound=1.5),
+    )
     # he warns but does not intervene by default: its forecaster's precision is too low for a
     # stop (bench/policy_sweep.py: he-driven holds were 11 of 17 false interventions).
-    he: RequirementConfig = RequirementConfig(Requirement.HE, model="default:he", intervene=False)
+    he: RequirementConfig = RequirementConfig(
+        Requirement.HE,
+        model="default:he",
+        intervene=False,
+        policy=PolicyConfig(quantile=0.95, debounce_cycles=1, adapt_step=0.2, adapt_bound=3.0),
+    )
     policy: PolicyConfig = PolicyConfig()
     action: ActionConfig = ActionConfig()
     control: ControlConfig = ControlConfig()

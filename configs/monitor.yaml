@@ -11,14 +11,18 @@ requirements:
     threshold_m: 5.0          # violation when |cte| >= 5 m
     model: "default:cte"      # the shipped model, or a path to a model artifact
     action: intervene         # intervene: escalation sends the action below | warn: alerts only
-    policy: {}                # this requirement's own policy: keys overriding the top-level
-                              # `policy` below (e.g. {quantile: 0.975}); {} = the top-level one
+    # This requirement's own policy: keys overriding the top-level `policy` below ({} = the
+    # top-level one). cte: q0.975 (recall >= 0.999 on a held-out seed, fewer false warnings
+    # than q0.995); online adaptation of its threshold by at most 0.1 m a step, 1.5 m in all.
+    policy: {quantile: 0.975, adapt_step: 0.1, adapt_bound: 1.5}
   he:
     enabled: true
     threshold_deg: 5.0        # violation when |he| >= 5 deg
     model: "default:he"
     action: warn              # he warns only: its forecaster is too imprecise for a stop
-    policy: {}
+    # he: q0.95 (its F3 >= 0.85 with precision >= 0.5), no debounce (the breach is 1-2 s
+    # ahead), adaptation by at most 0.2 deg a step, 3 deg in all (docs/ALARMS.md).
+    policy: {quantile: 0.95, debounce_cycles: 1, adapt_step: 0.2, adapt_bound: 3.0}
 
 # The alert policy of every requirement, unless its `requirements.<r>.policy` says otherwise.
 policy:

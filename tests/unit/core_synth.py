@@ -46,6 +46,16 @@ class FakeForecaster:
         )
 
 
+def fixed_threshold_config():
+    """The default config with the decision thresholds' online adaptation off: the fake
+    forecaster's band is not calibrated to these runs' fused noise, so adaptation would (rightly)
+    move its thresholds and report HEALTH adaptation_saturated; tests of other rules use this."""
+    from companion.config import config_from_dict
+
+    off = {"adapt_step": 0.0, "adapt_bound": 0.0}
+    return config_from_dict({"requirements": {"cte": {"policy": off}, "he": {"policy": off}}})
+
+
 @functools.cache
 def taxi_run(
     duration_s: float = 40.0,

@@ -8,7 +8,7 @@ import json
 
 import numpy as np
 import pytest
-from core_synth import FakeForecaster, taxi_run, violation_time_s
+from core_synth import FakeForecaster, fixed_threshold_config, taxi_run, violation_time_s
 
 from companion.config import ActionConfig, AutopilotProfile, StopAction, default_config
 from companion.core import MonitorCore
@@ -51,7 +51,7 @@ def test_warning_precedes_violation_by_at_least_one_second():
     assert first.requirement is Requirement.CTE
     lead_s = violation_time_s() - first.t_ns / 1e9
     assert lead_s >= 1.0
-    assert first.text.startswith("CTE breach in ") and "q99.5" in first.text
+    assert first.text.startswith("CTE breach in ") and "q97.5" in first.text  # cte: q0.975
     assert len(first.text) <= 50
 
 
@@ -99,7 +99,7 @@ def test_warn_only_profile_escalates_without_action():
 
 
 def test_nominal_run_raises_no_warning():
-    results = _run(_core(), taxi_run(drift_start_s=None, duration_s=60.0))
+    results = _run(_core(fixed_threshold_config()), taxi_run(drift_start_s=None, duration_s=60.0))
     assert not [a for a in _alerts(results) if a.severity <= Severity.WARNING]
     assert not [a for r in results for a in r.actions]
     # It did forecast: the absence of warnings is not the absence of forecasts.
@@ -299,7 +299,9 @@ def test_adaptation_raises_an_under_forecasting_threshold_and_reports_saturation
 
     samples = taxi_run(drift_start_s=None, duration_s=40.0)
     fc = lambda: {Requirement.CTE: _Low("cte"), Requirement.HE: FakeForecaster("he")}  # noqa: E731
-    cfg = config_from_dict({"policy": {"adapt_step": 0.2, "adapt_bound": 0.3}})
+    cfg = config_from_dict(
+        {"requirements": {"cte": {"policy": {"adapt_step": 0.2, "adapt_bound": 0.3}}}}
+    )
     results = _run(MonitorCore(cfg, fc(), lambda: 0), samples)
     last = next(r for r in reversed(results) if r.forecast(Requirement.CTE) is not None)
     f = last.forecast(Requirement.CTE)
@@ -311,7 +313,7 @@ def test_adaptation_raises_an_under_forecasting_threshold_and_reports_saturation
     assert "HEALTH alarm threshold adapted to its limit CTE" in texts
     logged = json.loads(json.dumps(last.to_json_dict()))["adaptation"]["cte"]
     assert logged["offsets"] == pytest.approx(list(state.offsets)) and not logged["coverage"] > 0.9
-    off = _run(MonitorCore(default_config(), fc(), lambda: 0), samples)
+    off = _run(MonitorCore(fixed_threshold_config(), fc(), lambda: 0), samples)
     g = next(r for r in reversed(off) if r.forecast(Requirement.CTE) is not None)
     gf = g.forecast(Requirement.CTE)
     assert np.array_equal(gf.tail, gf.quantiles[:, gf.levels.index(gf.q)])

@@ -3,7 +3,7 @@
 from __future__ import annotations
 
 import pytest
-from core_synth import FakeForecaster, taxi_run
+from core_synth import FakeForecaster, fixed_threshold_config, taxi_run
 
 from companion.config import HealthConfig, default_config
 from companion.core import MonitorCore
@@ -20,7 +20,7 @@ from companion.health import HealthInputs, HealthMonitor
 
 def _core(cfg=None):
     fc = {Requirement.CTE: FakeForecaster("cte"), Requirement.HE: FakeForecaster("he")}
-    return MonitorCore(cfg or default_config(), fc, clock_ns=lambda: 0)
+    return MonitorCore(cfg or fixed_threshold_config(), fc, clock_ns=lambda: 0)
 
 
 def _run(core, samples):

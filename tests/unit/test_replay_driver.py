@@ -120,10 +120,10 @@ def test_speed_paces_the_replay_to_the_real_time_factor(tmp_path, records, setup
 
 
 def test_quantile_override_reaches_the_core(tmp_path, log, setup):
-    import dataclasses
+    from replay.run import replay_config
 
     cfg, fc = setup
-    low = dataclasses.replace(cfg, policy=dataclasses.replace(cfg.policy, quantile=0.5))
+    low = replay_config(None, 0.5)  # --quantile: every requirement's decision quantile
     run = replay_file(log, low, fc)
     qs = {f.q for c in run.cycles for f in c.forecasts}
     assert qs == {0.5}
@@ -163,11 +163,11 @@ def test_replay_starts_from_a_given_adaptation_state(log, setup):
     from companion.adaptation import TrackerState
 
     cfg, fc = setup
-    pol = dataclasses.replace(cfg.policy, adapt_step=0.05, adapt_bound=2.0)
-    cfg = dataclasses.replace(cfg, policy=pol)
+    pol = dataclasses.replace(cfg.policy_for(Requirement.CTE), adapt_step=0.05, adapt_bound=2.0)
+    cfg = dataclasses.replace(cfg, cte=dataclasses.replace(cfg.cte, policy=pol))
     fresh = replay_file(log, cfg, fc)
     h = fc[Requirement.CTE].spec.horizon
-    start = {Requirement.CTE: TrackerState(cfg.policy.quantile, 0.05, 2.0, (1.5,) * h, 500, 2)}
+    start = {Requirement.CTE: TrackerState(pol.quantile, 0.05, 2.0, (1.5,) * h, 500, 2)}
     cont = replay_file(log, cfg, fc, adaptation=start)
     f0 = next(c.forecast(Requirement.CTE) for c in fresh.cycles if c.forecast(Requirement.CTE))
     f1 = next(c.forecast(Requirement.CTE) for c in cont.cycles if c.forecast(Requirement.CTE))
