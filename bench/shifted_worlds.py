@@ -202,7 +202,7 @@ def main(argv=None) -> int:
 
     from bench.closed_loop import bench_setup, scenarios_for
     from companion.decisions import Requirement
-    from models.runtime import set_threads
+    from models.threads import set_threads
 
     set_threads(1)
     args.test_forecaster = False

@@ -27,12 +27,12 @@ from companion.config import (
     StopAction,
     TrackerConfig,
     allowed_actions,
+    quantile_level,
 )
 from companion.decisions import Requirement
 from companion.errors import ConfigError
 from companion.scenario import CloudCover, PeriodOfDay
 from geometry import KMWH_04, Runway
-from models.api import QUANTILES
 
 _MISSING = object()
 _COMPONENT_IDS = (191, 192, 193, 194)  # MAV_COMP_ID_ONBOARD_COMPUTER .. 4
@@ -278,17 +278,9 @@ def _policy(ps: _Section, base: PolicyConfig | None) -> PolicyConfig:
             f"{ps._k('adapt_bound')}: expected a number > 0 with adapt_step "
             f"{policy.adapt_step} > 0, found {policy.adapt_bound}"
         )
-    if policy.intervene_quantile > 0.0 and not any(
-        abs(policy.intervene_quantile - lv) < 1e-9 for lv in QUANTILES
-    ):
-        raise ConfigError(
-            f"{ps._k('intervene_quantile')}: expected 0 (off) or one of {list(QUANTILES)}, "
-            f"found {policy.intervene_quantile}"
-        )
-    if policy.quantile >= 1.0:
-        raise ConfigError(
-            f"{ps._k('quantile')}: expected a level in (0.5, 1), found {policy.quantile}"
-        )
+    if policy.intervene_quantile > 0.0:  # 0: the stricter rule is off
+        quantile_level(policy.intervene_quantile, ps._k("intervene_quantile"))
+    quantile_level(policy.quantile, ps._k("quantile"))
     return policy
 
 
@@ -298,8 +290,15 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
     version = top.raw("version", 1)
     if version != 1:
         raise ConfigError(f"version: expected 1, found {version!r}")
-    runway = parse_runway(top.raw("runway"), "runway", base) if top.has("runway") else KMWH_04
-    top.used.add("runway")
+    if top.has("track"):
+        from companion._config_track import parse_track
+
+        if top.has("runway"):
+            raise ConfigError("expected 'runway' OR 'track', found both")
+        runway = parse_track(top.raw("track"), "track", base)
+    else:
+        runway = parse_runway(top.raw("runway"), "runway", base) if top.has("runway") else KMWH_04
+    top.used.update(("runway", "track"))
     policy = _policy(top.section("policy"), None)
     reqs = top.section("requirements")
     cte = _requirement(reqs.section("cte"), Requirement.CTE, base, policy)
@@ -399,6 +398,15 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
             raise ConfigError(
                 f"mavlink.signing_key: expected an existing key file, found {key_raw!r}"
             )
+    sysid = None
+    if m.raw("autopilot_sysid", None) is not None:
+        sysid = m.integer("autopilot_sysid", None, 1, 255)
+    follow = m.boolean("follow_new_autopilot", False)
+    if follow and sysid is not None:
+        raise ConfigError(
+            f"mavlink.follow_new_autopilot: true contradicts autopilot_sysid: {sysid} "
+            "(a pinned autopilot is never left); expected one of the two"
+        )
     est = _estimator(m.section("estimator"))
     m.finish()
     top.finish()
@@ -413,6 +421,6 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
         fusion=fusion,
         tracker=tracker,
         scenario=ScenarioConfig(cloud, period, fallback),
-        mavlink=MavlinkConfig(comp, key, est),
+        mavlink=MavlinkConfig(comp, key, est, sysid, follow),
         source=str(path),
     )

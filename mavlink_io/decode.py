@@ -115,23 +115,46 @@ class DecoderStats:
     bad_signatures: int = 0  # the subset refused for its signature (signing key? replay?)
     unknown_messages: int = 0  # ids the dialect does not know
     no_fix_positions: int = 0  # GLOBAL_POSITION_INT with lat = lon = 0
-    foreign_heartbeats: int = 0  # HEARTBEAT from another system/component than the autopilot
+    # HEARTBEAT of a GCS, companion, gimbal, camera or ADS-B receiver: normal on a link
+    peer_heartbeats: int = 0
+    foreign_heartbeats: int = 0  # HEARTBEAT of another vehicle (not the autopilot we monitor)
     foreign_messages: int = 0  # telemetry from another system than the autopilot, dropped
     estimator_nan: int = 0  # estimator outputs with a NaN value (still passed on)
     estimator_unpaired: int = 0  # a cte or he whose partner never arrived at that time_boot_ms
+    estimator_duplicates: int = 0  # an output repeated (same stamp, same values), dropped
+    estimator_out_of_order: int = 0  # an output stamped before the last one, dropped
+    estimator_restarts: int = 0  # the estimator's stamps went back by more than a restart gap
     ignored: int = 0  # well-formed messages the decoder has no use for
 
 
 _STAT_NAMES = tuple(DecoderStats.__dataclass_fields__)
 
+# Learning the autopilot: a vehicle identity must send this many heartbeats within the window
+# first (a real autopilot sends one a second). One heartbeat of a made-up identity (line
+# noise that happens to pass the CRC, a forger, a fuzzer) must not become the target.
+CONFIRM_HEARTBEATS = 2
+CONFIRM_WINDOW_NS = 5_000_000_000
+_MAX_CANDIDATES = 16
+
+# An estimator output stamped this much (ms) before the previous one is a restart of the
+# estimator's (or the autopilot's) clock, not a late packet: it starts a new time base.
+ESTIMATOR_RESTART_MS = 3000
+
+
+def is_vehicle_heartbeat(mav_type: int, autopilot: int) -> bool:
+    """True for a HEARTBEAT that can be a vehicle's autopilot (not a GCS, companion, gimbal,
+    camera or ADS-B receiver, and not MAV_AUTOPILOT_INVALID)."""
+    return mav_type not in _NOT_AUTOPILOT_TYPES and autopilot != mavlink.MAV_AUTOPILOT_INVALID
+
 
 class Decoder:
     """Turns pymavlink messages + t_ns into typed samples. Pure: no clock, no I/O, no raising.
 
-    The autopilot is identified by ``autopilot_system``/``autopilot_component`` when given,
-    otherwise learnt from the first HEARTBEAT whose type is a vehicle (not a GCS, companion,
-    gimbal, camera or ADS-B), from ``autopilot_system`` when only that is given. Until it is
-    known, telemetry from any system is accepted.
+    The autopilot is identified by ``autopilot_system``/``autopilot_component`` when given;
+    with only ``autopilot_system``, its component comes from that system's first vehicle
+    HEARTBEAT; with neither, it is the first vehicle identity (not a GCS, companion, gimbal,
+    camera or ADS-B; system 1-254) to send CONFIRM_HEARTBEATS heartbeats within
+    CONFIRM_WINDOW_NS. Until it is known, telemetry from any system is accepted.
     """
 
     def __init__(
@@ -147,6 +170,9 @@ class Decoder:
         self._parser = new_codec(0, 0)
         # (time_boot_ms, cte or None, he or None) waiting for its partner
         self._pending: tuple[int, float | None, float | None] | None = None
+        self._last_est: tuple[int, float, float] | None = None  # (stamp ms, cte, he wire)
+        # vehicle identities heard before the autopilot is known: (system, comp) -> (n, first t)
+        self._candidates: dict[tuple[int, int], tuple[int, int]] = {}
         m = self.mapping
         self._cte_key = m.cte_name
         self._he_key = m.he_name
@@ -205,13 +231,14 @@ class Decoder:
 
     def _heartbeat(self, msg, t_ns: int) -> tuple[Sample, ...]:
         sysid, compid = msg.get_srcSystem(), msg.get_srcComponent()
+        if not is_vehicle_heartbeat(msg.type, msg.autopilot):
+            self._c["peer_heartbeats"] += 1
+            return ()
         if self.autopilot_system is None or self.autopilot_component is None:
-            if (
-                msg.type in _NOT_AUTOPILOT_TYPES
-                or msg.autopilot == mavlink.MAV_AUTOPILOT_INVALID
-                or self.autopilot_system not in (None, sysid)
-            ):
+            if self.autopilot_system not in (None, sysid) or not 1 <= sysid <= 254:
                 self._c["foreign_heartbeats"] += 1
+                return ()
+            if self.autopilot_system is None and not self._confirmed(sysid, compid, t_ns):
                 return ()
             self.learn_autopilot(sysid, compid)
         if sysid != self.autopilot_system or (
@@ -230,6 +257,22 @@ class Decoder:
                 armed=bool(msg.base_mode & _ARMED),
             ),
         )
+
+    def _confirmed(self, sysid: int, compid: int, t_ns: int) -> bool:
+        """Count a heartbeat of a would-be autopilot; True when it has sent enough."""
+        cands = self._candidates
+        n, first = cands.get((sysid, compid), (0, t_ns))
+        if t_ns - first > CONFIRM_WINDOW_NS:
+            n, first = 0, t_ns
+        n += 1
+        if n >= CONFIRM_HEARTBEATS:
+            cands.clear()
+            return True
+        cands.pop((sysid, compid), None)
+        cands[(sysid, compid)] = (n, first)
+        if len(cands) > _MAX_CANDIDATES:  # the oldest made-up identity goes
+            del cands[next(iter(cands))]
+        return False
 
     def _position(self, msg, t_ns: int) -> tuple[Sample, ...]:
         if not self._from_autopilot_system(msg):
@@ -317,7 +360,30 @@ class Decoder:
         self._c["foreign_messages"] += 1
         return False
 
-    def _emit_estimator(self, t_ns: int, cte: float, he_wire: float) -> tuple[Sample, ...]:
+    def _in_order(self, stamp_ms: int, cte: float, he_wire: float) -> bool:
+        """Duplicates (same stamp and values: a packet routed twice) and outputs stamped
+        before the last one (reordered) are dropped and counted: each output is one control
+        cycle, and a repeat would count twice in the policy's debounce. A stamp more than
+        ESTIMATOR_RESTART_MS back is a restarted clock and accepted. Stamp 0 = unstamped."""
+        last = self._last_est
+        c = self._c
+        if last is not None and stamp_ms != 0 and last[0] != 0:
+            if stamp_ms == last[0] and _same(cte, last[1]) and _same(he_wire, last[2]):
+                c["estimator_duplicates"] += 1
+                return False
+            if last[0] - ESTIMATOR_RESTART_MS < stamp_ms < last[0]:
+                c["estimator_out_of_order"] += 1
+                return False
+            if stamp_ms <= last[0] - ESTIMATOR_RESTART_MS:
+                c["estimator_restarts"] += 1
+        self._last_est = (stamp_ms, cte, he_wire)
+        return True
+
+    def _emit_estimator(
+        self, t_ns: int, cte: float, he_wire: float, stamp_ms: int
+    ) -> tuple[Sample, ...]:
+        if not self._in_order(stamp_ms, float(cte), float(he_wire)):
+            return ()
         out = EstimatorOutput(t_ns=t_ns, cte_m=float(cte), he_rad=self.mapping.he_to_rad(he_wire))
         if math.isnan(out.cte_m) or math.isnan(out.he_rad):
             self._c["estimator_nan"] += 1
@@ -350,7 +416,7 @@ class Decoder:
             he = value
         if cte is not None and he is not None:
             self._pending = None
-            return self._emit_estimator(t_ns, cte, he)
+            return self._emit_estimator(t_ns, cte, he, tb)
         self._pending = (tb, cte, he)
         return ()
 
@@ -361,7 +427,11 @@ class Decoder:
             return ()
         if not self._estimator_source_ok(msg):
             return ()
-        return self._emit_estimator(t_ns, msg.x, msg.y)
+        return self._emit_estimator(t_ns, msg.x, msg.y, int(msg.time_usec) // 1000)
+
+
+def _same(a: float, b: float) -> bool:
+    return a == b or (math.isnan(a) and math.isnan(b))
 
 
 def _name(raw) -> str:
