@@ -2,6 +2,7 @@
 monitor prevents, how often it intervenes on nominal runs, and its lead time.
 
     python -m bench.closed_loop --json [--scenarios 60] [--seed0 5000] [--profile ardupilot-rover]
+    python -m bench.closed_loop --case ads ...   (the lane-keeping car: bench/closed_loop_ads.py)
 
 In-process, no sockets (harness/sim_driver.py): the emulator's world and telemetry builder,
 MAVLink 2 bytes through the same Decoder, the same MonitorCore and ActionDispatcher as the live
@@ -288,8 +289,18 @@ def bench_setup(args):
 
 
 def main(argv=None) -> int:
+    argv = sys.argv[1:] if argv is None else list(argv)
+    if "--case=ads" in argv or any(
+        a == "--case" and i + 1 < len(argv) and argv[i + 1] == "ads" for i, a in enumerate(argv)
+    ):
+        from bench.closed_loop_ads import main as ads_main  # the lane-keeping car
+
+        return ads_main(argv)
     p = argparse.ArgumentParser(
         prog="python -m bench.closed_loop", description=__doc__.split("\n")[0]
+    )
+    p.add_argument(
+        "--case", choices=("act", "ads"), default="act", help="ads: bench.closed_loop_ads"
     )
     p.add_argument("--json", action="store_true", help="print one JSON object (the default)")
     p.add_argument("--scenarios", type=int, default=60)

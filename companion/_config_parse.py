@@ -30,7 +30,7 @@ from companion.config import (
 )
 from companion.decisions import Requirement
 from companion.errors import ConfigError
-from companion.scenario import CloudCover, PeriodOfDay
+from companion.scenario import CloudCover, PeriodOfDay, Weather
 from geometry import KMWH_04, Runway
 from models.api import QUANTILES
 
@@ -245,6 +245,8 @@ def _estimator(s: _Section) -> Any:
     src = s.raw("source_system", None)
     if src is not None:
         kw["source_system"] = s.integer("source_system", None, 1, 255)
+    if s.raw("steer_name", None) is not None:
+        kw["steer_name"] = s.string("steer_name")
     s.finish()
     try:
         return EstimatorMapping(**kw)
@@ -390,6 +392,8 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
     cloud = sc.enum("cloud", CloudCover, "none")
     period = None if sc.raw("period", "auto") == "auto" else sc.enum("period", PeriodOfDay)
     fallback = sc.enum("period_fallback", PeriodOfDay, "afternoon")
+    weather = sc.enum("weather", Weather, "clear")
+    intensity = sc.number("intensity_pct", 0.0, lo=0.0, hi=100.0)
     sc.finish()
 
     m = top.section("mavlink")
@@ -428,7 +432,7 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
         health=health,
         fusion=fusion,
         tracker=tracker,
-        scenario=ScenarioConfig(cloud, period, fallback),
+        scenario=ScenarioConfig(cloud, period, fallback, weather, intensity),
         mavlink=MavlinkConfig(comp, key, est, sysid, follow),
         source=str(path),
     )

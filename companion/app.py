@@ -477,18 +477,26 @@ def load_forecasters(
     names: dict[str, str] = {}
     for req in config.enabled_requirements:
         if test_forecaster:
+            from companion.slots import estimator_kind
             from companion.testing_forecaster import TrendForecaster
+            from models.api import FeatureSchema
 
-            out[req] = TrendForecaster(req.value, min_sigma=0.15 if req is Requirement.CTE else 0.3)
+            steering = estimator_kind(config) == "steering"  # the ADS: its inputs, h 3, cm 1
+            out[req] = TrendForecaster(
+                req.value,
+                context_multiplier=1 if steering else 3,
+                min_sigma=0.15 if req is Requirement.CTE else 0.3,
+                schema=FeatureSchema.for_case("ads", "cte") if steering else None,
+            )
             names[req.value] = "analytic-trend (TEST ONLY, not a trained model)"
             continue
-        from companion.slots import check_spec
+        from companion.slots import check_spec, estimator_kind
         from models.artifact import load, resolve
         from models.errors import ArtifactError
 
         spec = config.requirement(req).model
         fc = load(spec)
-        why = check_spec(req, fc, config.policy_for(req).quantile)
+        why = check_spec(req, fc, config.policy_for(req).quantile, estimator_kind(config))
         if why:
             raise ArtifactError(
                 f"{resolve(spec)}: cannot serve {req.value} with the monitor's live inputs: {why}"

@@ -20,7 +20,7 @@ from typing import TYPE_CHECKING, Any
 
 from companion.decisions import Requirement
 from companion.errors import ConfigError
-from companion.scenario import CloudCover, PeriodOfDay
+from companion.scenario import CloudCover, PeriodOfDay, Weather
 from geometry import KMWH_04, Centerline, Runway
 from mavlink_io.profiles import PROFILES, AutopilotProfile, StopAction
 
@@ -148,6 +148,9 @@ class ScenarioConfig:
     cloud: CloudCover = CloudCover.NONE  # static covariate; the app may override at run time
     period: PeriodOfDay | None = None  # None: from UTC time and sun elevation
     period_fallback: PeriodOfDay = PeriodOfDay.AFTERNOON  # while UTC is unknown
+    # The lane-keeping ADS's covariates (its forecaster reads them; the ACT's do not).
+    weather: Weather = Weather.CLEAR
+    intensity_pct: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -307,6 +310,8 @@ def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
             "cloud": cfg.scenario.cloud.name.lower(),
             "period": "auto" if cfg.scenario.period is None else cfg.scenario.period.name.lower(),
             "period_fallback": cfg.scenario.period_fallback.name.lower(),
+            "weather": cfg.scenario.weather.name.lower(),
+            "intensity_pct": cfg.scenario.intensity_pct,
         },
         "mavlink": {
             "component_id": cfg.mavlink.component_id,
@@ -322,6 +327,7 @@ def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
                 "debug_vect_name": est.debug_vect_name,
                 "he_unit": est.he_unit.value,
                 "source_system": est.source_system,
+                "steer_name": est.steer_name,
             },
         },
     }

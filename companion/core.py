@@ -101,6 +101,8 @@ class MonitorCore:
         span = max((s.k + 1) * s.dt for s in usable) if usable else 1.0
         self.history = History(span, min((s.dt for s in usable), default=1.0))
         self._est_timeout_ns = int(config.health.estimator_timeout_s * 1e9)
+        # A steering-angle estimator (the lane-keeping ADS) instead of cte/he estimates.
+        self._steering = config.mavlink.estimator_mapping().steer_name is not None
         self._period_ns = int(round(1e9 / config.control.rate_hz))
         self._coast_ns = int(config.fusion.coast_s * 1e9)
         self._fixed = config.control.mode is ControlMode.FIXED_RATE
@@ -197,7 +199,12 @@ class MonitorCore:
         self.tracker.on_system_time(s.t_ns, s.time_unix_usec)
 
     def _on_estimator(self, s: EstimatorOutput) -> CycleResult | None:
-        if not (math.isfinite(s.cte_m) and math.isfinite(s.he_rad)):
+        ok = (
+            math.isfinite(s.steer_rad)
+            if self._steering
+            else math.isfinite(s.cte_m) and math.isfinite(s.he_rad)
+        )
+        if not ok:
             self._est_invalid += 1
             self._last_est_invalid_ns = s.t_ns
             return None
@@ -232,8 +239,9 @@ class MonitorCore:
                     t, Severity.INFO, None, f"Taxi run {tracker.index} started", AlertKind.EPISODE
                 )
             )
+            sc_cfg = self.config.scenario
             for slot in self._slots:
-                slot.set_static(tracker.scenario)
+                slot.set_static(tracker.scenario, sc_cfg.weather, sc_cfg.intensity_pct)
         elif ev is TrackerEvent.ENDED:
             for slot in self._slots:
                 alerts.extend(slot.policy.end_episode(t))
@@ -242,19 +250,26 @@ class MonitorCore:
             )
         est = self._est
         est_fresh = est is not None and t - est.t_ns <= self._est_timeout_ns
-        cte_est = est.cte_m if est is not None else math.nan
-        he_est_deg = math.degrees(est.he_rad) if est is not None else math.nan
+        if self._steering:  # no cte/he estimates (0 in the history: no model reads them)
+            cte_est = he_est_deg = math.nan
+            sa_deg = math.degrees(est.steer_rad) if est is not None else math.nan
+        else:
+            cte_est = est.cte_m if est is not None else math.nan
+            he_est_deg = math.degrees(est.he_rad) if est is not None else math.nan
+            sa_deg = 0.0
         he_deg = math.degrees(state.he_rad)
         if tracker.active and state.valid and est_fresh:
             cfg = self.config
+            steering = self._steering
             self.history.push(
                 t,
                 abs(state.cte_m) - cfg.cte.threshold,
                 abs(he_deg) - cfg.he.threshold,
-                cte_est,
-                he_est_deg,
+                0.0 if steering else cte_est,
+                0.0 if steering else he_est_deg,
                 state.cte_m,
                 he_deg,
+                sa_deg,
             )
         metrics = []
         forecasts = []

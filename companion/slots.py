@@ -26,11 +26,34 @@ from companion.windows import (
 )
 from models.api import Forecaster
 
-_CARDINALITY = {"period": 3, "cloud": 4}
+_CARDINALITY = {"period": 3, "cloud": 4, "weather": 4}
+# Past inputs a kind of estimator does not produce (their history column holds 0).
+_NOT_FROM = {
+    "steering": {"cte_est_m", "he_est_deg", "cte_est_out_m", "he_est_out_deg"},
+    "cte_he": {"sa_est_deg"},
+}
 
 
-def check_spec(req: Requirement, forecaster: Forecaster, q: float) -> str | None:
-    """Why ``forecaster`` cannot serve ``req`` with the live inputs (None: it can)."""
+def _estimator_inputs(name: str) -> set[str]:
+    """Raw estimator columns a past input reads (itself, or a derived input's sources)."""
+    col = PAST_REAL_COLUMNS.get(name)
+    if isinstance(col, tuple):
+        from models.api import DERIVED_PAST_REAL
+
+        return {name, *DERIVED_PAST_REAL[name]}
+    return {name}
+
+
+def estimator_kind(cfg: MonitorConfig) -> str:
+    """ "steering" for a steering-angle estimator (the lane-keeping ADS), else "cte_he"."""
+    return "steering" if cfg.mavlink.estimator_mapping().steer_name else "cte_he"
+
+
+def check_spec(
+    req: Requirement, forecaster: Forecaster, q: float, estimator: str = "cte_he"
+) -> str | None:
+    """Why ``forecaster`` cannot serve ``req`` with the live inputs (None: it can).
+    ``estimator``: "cte_he" (a TinyTaxiNet-like estimator) or "steering" (a steering angle)."""
     spec = forecaster.spec
     sch = spec.schema
     if sch.target != req.target:
@@ -38,6 +61,9 @@ def check_spec(req: Requirement, forecaster: Forecaster, q: float) -> str | None
     bad = [n for n in sch.past_real if n not in PAST_REAL_COLUMNS]
     if bad:
         return f"past_real {bad} not in {sorted(PAST_REAL_COLUMNS)}"
+    missing = [n for n in sch.past_real if _estimator_inputs(n) & _NOT_FROM[estimator]]
+    if missing:
+        return f"past_real {missing} not produced by a {estimator} estimator"
     for name, card in zip(sch.static_cat, sch.static_cat_cardinality, strict=False):
         if name not in STATIC_CAT_NAMES or _CARDINALITY[name] != card:
             return f"static_cat {name!r} (cardinality {card}) unknown"
@@ -60,7 +86,7 @@ class RequirementSlot:
         self.req = req
         self.threshold = cfg.requirement(req).threshold
         pcfg = cfg.policy_for(req)  # the requirement's own decision quantile and policy
-        why = check_spec(req, f, pcfg.quantile)
+        why = check_spec(req, f, pcfg.quantile, estimator_kind(cfg))
         self.forecaster = f if why is None else None
         self.mismatch = why
         acts = cfg.action.acts and cfg.requirement(req).intervene  # per-requirement action
@@ -88,8 +114,9 @@ class RequirementSlot:
                 spec.horizon, spec.dt_s, pcfg.quantile, pcfg.adapt_step, pcfg.adapt_bound
             )
 
-    def set_static(self, sc: Scenario) -> None:
-        """Fill the static covariates of a new taxi run (schema units: codes, m, deg)."""
+    def set_static(self, sc: Scenario, weather: int = 0, intensity_pct: float = 0.0) -> None:
+        """Fill the static covariates of a new run (schema units: codes, m, deg, %); the ADS's
+        weather and intensity come from the config (or the runtime override)."""
         if self.forecaster is None:
             return
         values = {
@@ -97,6 +124,8 @@ class RequirementSlot:
             "cloud": int(sc.cloud),
             "start_cte_m": sc.start_cte_m,
             "start_he_deg": math.degrees(sc.start_he_rad),
+            "weather": int(weather),
+            "intensity_pct": float(intensity_pct),
         }
         for i, n in enumerate(self.cat_names):
             self.static_cat[i] = values[n]

@@ -41,6 +41,7 @@ class TrendForecaster:
         context_multiplier: int = 3,
         dt_s: float = 1.0,
         min_sigma: float = 0.15,
+        schema: FeatureSchema | None = None,
     ) -> None:
         self.spec = ForecastSpec(
             kind="analytic-trend",
@@ -49,7 +50,7 @@ class TrendForecaster:
             context_multiplier=context_multiplier,
             dt_s=dt_s,
             quantiles=QUANTILES,
-            schema=FeatureSchema.for_target(target),
+            schema=schema or FeatureSchema.for_target(target),
         )
         self._min_sigma = float(min_sigma)
         self._z = np.array([_Z[q] for q in QUANTILES])

@@ -1,7 +1,7 @@
 """Window builder: the control-rate history of one taxi run, resampled to a model's time step.
 
-The core pushes one row per control cycle (time, both safety metrics, both estimator outputs,
-the fused signed cte and he)
+The core pushes one row per control cycle (time, both safety metrics, the estimator outputs:
+cte and he, or a steering angle, the fused signed cte and he)
 into a fixed-size ring buffer; :meth:`History.window` samples it at ``t, t-dt, ..,
 t-(k-1)dt`` by linear interpolation, so the newest point of every window is the current cycle
 (no up-to-``dt`` lag from waiting for a grid tick). Rows closer than ``dt/20`` to the previous
@@ -28,7 +28,8 @@ COL_CTE_EST = 2  # estimator cte, m
 COL_HE_EST = 3  # estimator he, deg
 COL_CTE_ACT = 4  # fused cte, m (signed)
 COL_HE_ACT = 5  # fused he, deg (signed)
-_NCOL = 6
+COL_SA_EST = 6  # a steering-angle estimator's output, deg (> 0 left; the ADS case)
+_NCOL = 7
 
 # Model input names (models.api.FeatureSchema) -> history column, or for a derived input
 # (models.api.DERIVED_PAST_REAL) (column, orienting column): the value is toward_edge of them.
@@ -37,6 +38,7 @@ _RAW_COLUMNS = {
     "he_est_deg": COL_HE_EST,
     "cte_act_m": COL_CTE_ACT,
     "he_act_deg": COL_HE_ACT,
+    "sa_est_deg": COL_SA_EST,
 }
 PAST_REAL_COLUMNS: dict[str, int | tuple[int, int]] = {
     **_RAW_COLUMNS,
@@ -45,8 +47,8 @@ PAST_REAL_COLUMNS: dict[str, int | tuple[int, int]] = {
     },
 }
 TARGET_COLUMNS: dict[str, int] = {"y_cte_m": COL_Y_CTE, "y_he_deg": COL_Y_HE}
-STATIC_CAT_NAMES = ("period", "cloud")
-STATIC_REAL_NAMES = ("start_cte_m", "start_he_deg")
+STATIC_CAT_NAMES = ("period", "cloud", "weather")
+STATIC_REAL_NAMES = ("start_cte_m", "start_he_deg", "intensity_pct")
 
 _SUBSTEPS = 20  # rows per model step kept at most
 _TOL = 1e-6  # s, slack when checking that the history spans the window
@@ -99,9 +101,11 @@ class History:
         he_est_deg: float,
         cte_act_m: float,
         he_act_deg: float,
+        sa_est_deg: float = 0.0,
     ) -> None:
-        """Append one row at ``t_ns`` (non-decreasing). Non-finite rows are skipped."""
-        row = (y_cte, y_he, cte_est_m, he_est_deg, cte_act_m, he_act_deg)
+        """Append one row at ``t_ns`` (non-decreasing). Non-finite rows are skipped. An
+        estimator that lacks an output passes 0 for it (no model may read it: slots.py)."""
+        row = (y_cte, y_he, cte_est_m, he_est_deg, cte_act_m, he_act_deg, sa_est_deg)
         if not all(math.isfinite(v) for v in row):
             return
         if self._t0_ns is None:

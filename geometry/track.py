@@ -2,7 +2,8 @@
 
 The centerline is given by waypoints (WGS84) and a turn radius: every corner is rounded by a
 circular fillet of that radius (clipped where the legs are too short for it), sampled in chords
-of at most ``max_chord_deg`` of heading change, so the path has a tangent everywhere and a
+of at most ``max_chord_deg`` (1) of heading change (1 mm from the circle at 25 m radius; the
+tangent is interpolated along each chord), so the path has a tangent everywhere and a
 curvature (1/r on a fillet, 0 on a leg). With ``turn_radius_m = 0`` corners stay sharp and the
 heading jumps there, as the drawn path does.
 
@@ -368,6 +369,25 @@ class Track:
         return k, along, cte, heading, -self._dh[k] / self._len[k]
 
 
+def _dist2(e, n, j, p0e, p0n, te, tn, ln, closed, last) -> float:
+    """Squared distance from (e, n) to segment j (plain floats; an open path's end segments
+    extend to infinity)."""
+    dx = e - p0e[j]
+    dy = n - p0n[j]
+    u = dx * te[j] + dy * tn[j]
+    perp = -tn[j] * dx + te[j] * dy
+    if u < 0.0:
+        if not closed and j == 0:
+            return perp * perp
+        return u * u + perp * perp
+    if u > ln[j]:
+        if not closed and j == last:
+            return perp * perp
+        v = u - ln[j]
+        return v * v + perp * perp
+    return perp * perp
+
+
 class TrackCursor:
     """Projects one vehicle's fixes, in time order, continuously along a :class:`Track`.
 
@@ -402,38 +422,32 @@ class TrackCursor:
         nseg = tr.n_segments
         closed = tr.closed
         last = nseg - 1
-
-        def dist2(j: int) -> float:
-            dx = e - p0e[j]
-            dy = n - p0n[j]
-            u = dx * te[j] + dy * tn[j]
-            perp = -tn[j] * dx + te[j] * dy
-            if u < 0.0:
-                if not closed and j == 0:
-                    return perp * perp
-                return u * u + perp * perp
-            if u > ln[j]:
-                if not closed and j == last:
-                    return perp * perp
-                v = u - ln[j]
-                return v * v + perp * perp
-            return perp * perp
-
         k = self.k
         if k < 0:
             k = int(tr.nearest_segment(e, n)[0])
-            d = dist2(k)
-        else:
-            d = dist2(k)
-            moved = False
+        d = _dist2(e, n, k, p0e, p0n, te, tn, ln, closed, last)
+        if self.k >= 0:
+            # Walk to the nearest local minimum: forward first, else backward. The distance to
+            # segment j is _dist2's, written out: a call costs more than the arithmetic here.
             for step in (1, -1):
+                moved = False
+                j = k
                 for _ in range(nseg):
-                    j = k + step
+                    j += step
                     if closed:
                         j %= nseg
                     elif j < 0 or j > last:
                         break
-                    dj = dist2(j)
+                    dx = e - p0e[j]
+                    dy = n - p0n[j]
+                    u = dx * te[j] + dy * tn[j]
+                    perp = -tn[j] * dx + te[j] * dy
+                    dj = perp * perp
+                    if u < 0.0:
+                        if closed or j != 0:
+                            dj += u * u
+                    elif u > ln[j] and (closed or j != last):
+                        dj += (u - ln[j]) ** 2
                     if dj >= d:
                         break
                     k, d, moved = j, dj, True
@@ -441,7 +455,7 @@ class TrackCursor:
                     break
             if d > tr.reacquire_m * tr.reacquire_m:
                 kg = int(tr.nearest_segment(e, n)[0])
-                dg = dist2(kg)
+                dg = _dist2(e, n, kg, p0e, p0n, te, tn, ln, closed, last)
                 if dg < d:
                     k, d = kg, dg
         dx = e - p0e[k]
@@ -454,12 +468,8 @@ class TrackCursor:
         dist = math.sqrt(d)
         cte = perp if abs(perp) >= dist else math.copysign(dist, perp)
         along = tr._l_s0[k] + uc
-        frac = 0.0 if uc <= 0.0 else (1.0 if uc >= ln[k] else uc / ln[k])
-        h = (tr._l_h0[k] + tr._l_dh[k] * frac) % _TWO_PI
-        self.heading_rad = h
-        self.sin_h = math.sin(h)
-        self.cos_h = math.cos(h)
-        self.curvature_1pm = -tr._l_dh[k] / ln[k]
+        if k != self.k or self.heading_rad != self.heading_rad or tr._l_dh[k] != 0.0:
+            self._tangent(k, uc)
         if closed:
             length = tr.length_m
             along %= length
@@ -467,12 +477,21 @@ class TrackCursor:
             if prev != prev:  # NaN: first fix
                 self.progress_m = along
             else:
-                step = math.remainder(along - prev % length, length)
-                self.progress_m = prev + step
+                self.progress_m = prev + math.remainder(along - prev % length, length)
         else:
             self.progress_m = along
         self.k = k
         return along, cte
+
+    def _tangent(self, k: int, uc: float) -> None:
+        tr = self.track
+        ln = tr._l_len[k]
+        frac = 0.0 if uc <= 0.0 else (1.0 if uc >= ln else uc / ln)
+        h = (tr._l_h0[k] + tr._l_dh[k] * frac) % _TWO_PI
+        self.heading_rad = h
+        self.sin_h = math.sin(h)
+        self.cos_h = math.cos(h)
+        self.curvature_1pm = -tr._l_dh[k] / ln
 
     def heading_error(self, heading_rad: float) -> float:
         """he_rad of a true heading against the tangent at the last projection (NaN before

@@ -32,6 +32,15 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     d.add_argument("--port", type=int, default=0, help="UDP port on 127.0.0.1 (default: free)")
     d.add_argument("--log", metavar="OUT.jsonl", help="JSONL cycle log of the monitor")
     d.add_argument("--duration", type=float, default=None, help="simulated seconds to run")
+    d.add_argument(
+        "--case",
+        choices=("act", "ads"),
+        default="act",
+        help="act: the taxiing aircraft (default); ads: the lane-keeping car on the circuit in "
+        "heavy fog (the built-in configs/ads.yaml unless --config)",
+    )
+    d.add_argument("--weather", choices=("clear", "fog", "rain", "snow"), default="fog")
+    d.add_argument("--intensity", type=float, default=90.0, help="ads: weather intensity %%")
     common_monitor_options(d, prefix="")
     d.set_defaults(func=_demo)
 
@@ -41,7 +50,13 @@ def _demo(args: argparse.Namespace) -> int:
 
     from harness.demo import DemoOptions, run_demo
 
-    cfg = load_config_arg(args.config)
+    if args.case == "ads" and not args.config:
+        from companion.ads_config import ads_config
+        from companion.scenario import Weather
+
+        cfg = ads_config(Weather[args.weather.upper()], args.intensity)
+    else:
+        cfg = load_config_arg(args.config)
     if not args.test_forecaster:
         from models.runtime import set_threads
 
@@ -59,6 +74,9 @@ def _demo(args: argparse.Namespace) -> int:
         duration_s=args.duration,
         test_forecaster=args.test_forecaster,
         live_lines=not args.json,
+        case=args.case,
+        weather=args.weather,
+        intensity_pct=args.intensity,
     )
     result = run_demo(cfg, opts)
     if args.json:

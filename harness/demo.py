@@ -54,6 +54,10 @@ class DemoOptions:
     live_lines: bool = True
     pilot_reaction_s: float = 1.0
     emulator_args: tuple[str, ...] = ()  # extra `python -m sim.emulator` options (faults)
+    # "ads": the lane-keeping car on the circuit (harness/demo_ads.py) in this weather
+    case: str = "act"
+    weather: str = "fog"
+    intensity_pct: float = 90.0
 
 
 @dataclass(frozen=True)
@@ -65,6 +69,7 @@ class Counterfactual:
     t_s: tuple[float, ...]
     cte_m: tuple[float, ...]
     he_deg: tuple[float, ...]
+    first_departure_s: float | None = None  # ADS: the car left the track
 
 
 @dataclass
@@ -80,6 +85,7 @@ class DemoResult:
     cycles: list[tuple[float, float, float, float | None, float | None]] = field(repr=False)
     truth: list[tuple[float, float, float]] = field(repr=False)
     plot: str | None = None
+    case: str = "act"  # "ads": one requirement (cte); the car's he is not one
 
     # -- derived ----------------------------------------------------------------------------------
     def _breach_texts(self, label: str | None) -> list[float]:
@@ -95,8 +101,9 @@ class DemoResult:
     def violated_requirement(self) -> str | None:
         """ "CTE" or "HE": the first to be violated (actually, else in the counterfactual)."""
         e, c = self.emulator, self.counterfactual
+        he_e = None if self.case == "ads" else e.get("first_he_violation_s")
         for cte, he in (
-            (e.get("first_cte_violation_s"), e.get("first_he_violation_s")),
+            (e.get("first_cte_violation_s"), he_e),
             (c.first_cte_violation_s, c.first_he_violation_s),
         ):
             if cte is not None or he is not None:
@@ -135,6 +142,13 @@ class DemoResult:
         return acts[0] if acts else None
 
     @property
+    def departure_prevented(self) -> bool | None:
+        """ADS: None when the car would not have left the track; else whether it did not."""
+        if self.counterfactual.first_departure_s is None:
+            return None
+        return self.emulator.get("first_departure_s") is None
+
+    @property
     def prevented(self) -> bool | None:
         """None when nothing would have gone wrong; else whether the action kept the vehicle
         inside both limits where the counterfactual breached them."""
@@ -143,9 +157,10 @@ class DemoResult:
         if not self.action_enabled or self.action_outcome is None:
             return False
         c, e = self.counterfactual, self.emulator
+        he_real = None if self.case == "ads" else e.get("first_he_violation_s")
         for cf, real in (
             (c.first_cte_violation_s, e.get("first_cte_violation_s")),
-            (c.first_he_violation_s, e.get("first_he_violation_s")),
+            (c.first_he_violation_s, he_real),
         ):
             if cf is not None and real is not None:
                 return False
@@ -175,6 +190,9 @@ class DemoResult:
             "action_enabled": self.action_enabled,
             "mode_changes": self.emulator.get("mode_changes"),
             "prevented": self.prevented,
+            "counterfactual_departure_s": self.counterfactual.first_departure_s,
+            "departures": self.emulator.get("departures"),
+            "departure_prevented": self.departure_prevented,
             "max_abs_cte_m": self.emulator.get("max_abs_cte_m"),
             "max_abs_he_deg": self.emulator.get("max_abs_he_deg"),
             "stopped_s": self.emulator.get("stopped_s"),
@@ -200,7 +218,13 @@ class DemoResult:
             f"demo: action {d['action'] or 'none'}"
             + ("" if d["action_enabled"] else " (disabled: --no-action)")
             + (f", acknowledged: {d['action_acked']}" if d["action"] else "")
-            + f"; max |cte| {d['max_abs_cte_m']:.2f} m; prevented: {d['prevented']}",
+            + f"; max |cte| {d['max_abs_cte_m']:.2f} m; prevented: {d['prevented']}"
+            + (
+                ""
+                if d["counterfactual_departure_s"] is None
+                else f"; lane departure without action at {s(d['counterfactual_departure_s'])}, "
+                f"with it: {d['departures']} (prevented: {d['departure_prevented']})"
+            ),
             f"demo: plot {d['plot']}" if d["plot"] else "demo: no plot",
         ]
 
@@ -258,13 +282,21 @@ def run_demo(cfg: MonitorConfig, opts: DemoOptions) -> DemoResult:
     """Run the emulator and the monitor on loopback; see the module docstring."""
     from companion.app import LiveMonitor, LiveOptions, format_cycle, load_forecasters
 
-    seed = DEMO_SEED if opts.seed is None else opts.seed
+    ads_args: tuple[str, ...] = ()
+    if opts.case == "ads":
+        from harness.demo_ads import DEMO_ADS_SEED, ads_emulator_args, counterfactual_ads
+
+        seed = DEMO_ADS_SEED if opts.seed is None else opts.seed
+        ads_args = ads_emulator_args(opts.weather, opts.intensity_pct)
+        cf = counterfactual_ads(seed, opts.weather, opts.intensity_pct)
+    else:
+        seed = DEMO_SEED if opts.seed is None else opts.seed
+        cf = counterfactual(seed)
     speedup = DEMO_SPEEDUP if opts.speedup is None else opts.speedup
     if not speedup > 0:
         raise CompanionError(f"--speedup {speedup}: expected > 0")
     profile = opts.profile or DEMO_PROFILE
     cfg = _demo_config(cfg, profile)
-    cf = counterfactual(seed)
     duration = opts.duration_s
     if duration is None:
         v = [t for t in (cf.first_cte_violation_s, cf.first_he_violation_s) if t is not None]
@@ -287,6 +319,7 @@ def run_demo(cfg: MonitorConfig, opts: DemoOptions) -> DemoResult:
         str(duration),
         "--pilot-reaction",
         str(opts.pilot_reaction_s),
+        *ads_args,
         *opts.emulator_args,
     ]
     emu_lines: list[str] = []
@@ -368,6 +401,7 @@ def run_demo(cfg: MonitorConfig, opts: DemoOptions) -> DemoResult:
         summary.to_json_dict(),
         cycles,
         truth,
+        case=opts.case,
     )
     if opts.plot:
         from harness.demo_plot import plot_demo

@@ -9,6 +9,11 @@ Encoder) -> ``mavlink_io.decode.Decoder`` -> ``MonitorCore`` -> ``ActionDispatch
 (sim/emulator.py ``_command``): Rover HOLD and disarm brake to a stop; Plane MANUAL hands over
 to a simulated pilot who steers on the TRUE position after ``pilot_reaction_s``; AUTO resumes.
 COMMAND_ACKs come back one world step (50 ms) later. Time is the world's clock in int ns.
+
+The lane-keeping ADS runs the same way with an ``sim.ads.scenarios.AdsScenario`` (the car on
+the lake circuit, sim/ads/emulation.py): a run then ends at the car's first lane departure
+(``first_departure_s``: completely off the road, sim.ads.emulation.off_road) as it ends when a
+taxi run is done.
 """
 
 from __future__ import annotations
@@ -60,6 +65,7 @@ class ClosedLoopRun:
     # (start_s, end_s) of every violation of each requirement (true state, world steps)
     cte_violations: tuple[tuple[float, float], ...] = ()
     he_violations: tuple[tuple[float, float], ...] = ()
+    first_departure_s: float | None = None  # ADS: the car left the track
 
     def first_violation_s(self, req: Requirement) -> float | None:
         return self.first_cte_violation_s if req is Requirement.CTE else self.first_he_violation_s
@@ -164,12 +170,14 @@ def run_closed_loop(
     from mavlink_io.decode import Decoder
     from mavlink_io.profiles import profile_info
     from mavlink_io.wire import Encoder
+    from sim.ads.emulation import make_world, off_road
     from sim.emulator_telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
-    from sim.scenarios import sample_scenarios
-    from sim.world import TaxiWorld
 
-    scenario = scenario or sample_scenarios(1, seed)[0]
-    world = TaxiWorld([scenario], seed=seed, indices=[0], config=world_config)
+    if scenario is None:
+        from sim.scenarios import sample_scenarios  # scipy.stats: seconds to import
+
+        scenario = sample_scenarios(1, seed)[0]
+    world = make_world(scenario, seed, world_config)
     tel = TelemetryBuilder(world, config.mavlink.estimator)
     tel.yaw_offset_rad = math.radians(yaw_offset_deg)
     info = profile_info(config.action.profile)
@@ -196,7 +204,7 @@ def run_closed_loop(
     n_cycles = 0
     fc_v = fh_v = None
     max_c, max_h = abs(float(world.cte_m[0])), abs(float(world.he_rad[0]))
-    stopped_s = pilot_s = ended_s = None
+    stopped_s = pilot_s = ended_s = departed_s = None
     spans = _Spans()  # violation intervals of the true state
 
     def handle(r: CycleResult, t_ns: int) -> None:
@@ -243,7 +251,11 @@ def run_closed_loop(
         spans.step(t, c >= 5.0, h >= _HE_THR_RAD)
         if stopped_s is None and bool(world.stopped[0]) and bool(world.brake[0]):
             stopped_s = t
-        if ended_s is None and (bool(world.done[0]) or stopped_s is not None):
+        if departed_s is None and off_road(world):
+            departed_s = t
+        if ended_s is None and (
+            bool(world.done[0]) or stopped_s is not None or departed_s is not None
+        ):
             ended_s = t
         out: list = []
         if t >= next_hb:
@@ -286,6 +298,7 @@ def run_closed_loop(
         forecast_latency_ms=tuple(latencies),
         cte_violations=spans.closed("cte", world.t_s),
         he_violations=spans.closed("he", world.t_s),
+        first_departure_s=departed_s,
     )
 
 
@@ -298,17 +311,19 @@ def world_outcome(
     linger_s: float = 3.0,
     max_s: float = 400.0,
     world_config=None,
+    with_departure: bool = False,
 ) -> tuple[float | None, float | None, float, float]:
     """The world alone with the autopilot's reaction to one accepted command at ``action_t_s``
     (simulated s, a control-cycle time), stepped exactly as :func:`run_closed_loop` steps it:
     ``action`` "hold"/"disarm" brakes from the next step, "manual" hands over to the pilot
     ``pilot_reaction_s`` later; None: no action. Returns (first cte violation s, first he
-    violation s, max |cte| m, duration s). Lets a policy sweep evaluate many alarm timings
-    without re-running the monitor. ``world_config``: as :func:`run_closed_loop`'s."""
-    from sim.world import TaxiWorld
+    violation s, max |cte| m, duration s) and with ``with_departure`` the first departure s
+    (ADS; None: none) too. Lets a policy sweep evaluate many alarm timings without re-running
+    the monitor. ``world_config``: as :func:`run_closed_loop`'s."""
+    from sim.ads.emulation import make_world, off_road
 
-    world = TaxiWorld([scenario], seed=seed, indices=[0], config=world_config)
-    fc_v = fh_v = stopped_s = ended_s = pilot_at = None
+    world = make_world(scenario, seed, world_config)
+    fc_v = fh_v = stopped_s = ended_s = pilot_at = departed_s = None
     max_c = abs(float(world.cte_m[0]))
     acted = action is None or action_t_s is None
     while True:
@@ -328,7 +343,11 @@ def world_outcome(
             fh_v = t
         if stopped_s is None and bool(world.stopped[0]) and bool(world.brake[0]):
             stopped_s = t
-        if ended_s is None and (bool(world.done[0]) or stopped_s is not None):
+        if departed_s is None and off_road(world):
+            departed_s = t
+        if ended_s is None and (
+            bool(world.done[0]) or stopped_s is not None or departed_s is not None
+        ):
             ended_s = t
         if not acted and int(round(t * 1e9)) >= int(round(action_t_s * 1e9)):
             acted = True
@@ -336,4 +355,6 @@ def world_outcome(
                 world.brake[0] = True
             elif action == "manual":
                 pilot_at = t + pilot_reaction_s
+    if with_departure:
+        return fc_v, fh_v, max_c, world.t_s, departed_s
     return fc_v, fh_v, max_c, world.t_s

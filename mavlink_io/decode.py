@@ -8,7 +8,9 @@ Wire conventions (MAVLINK.md): GLOBAL_POSITION_INT lat/lon degE7, alt mm, vx/vy 
 with 65535 = unknown; lat = lon = 0 means "no fix" on ArduPilot and is ignored. The learned
 component's outputs arrive as two NAMED_VALUE_FLOAT (default ``ACT_CTE`` in metres, ``ACT_HE``
 in DEGREES, the unit TinyTaxiNet and our datasets use) sharing one ``time_boot_ms``, or as one
-DEBUG_VECT with x = cte, y = he. ``EstimatorMapping`` says which; ``he_unit`` says the unit.
+DEBUG_VECT with x = cte, y = he. ``EstimatorMapping`` says which; ``he_unit`` says the unit. A
+steering-angle estimator (``steer_name``, e.g. ``ADS_SA``) publishes one NAMED_VALUE_FLOAT, the
+steering angle in degrees (> 0 left).
 """
 
 from __future__ import annotations
@@ -71,6 +73,8 @@ class EstimatorMapping:
     names (at most 10 bytes) paired by equal ``time_boot_ms``. DEBUG_VECT: the message named
     ``debug_vect_name`` carries x = cte, y = he. ``he_unit``: unit of he on the wire (default
     degrees). ``source_system``: accept estimator outputs only from this system id (None: any).
+    ``steer_name``: the estimator is a steering-angle estimator instead (the lane-keeping ADS):
+    one NAMED_VALUE_FLOAT of that name, degrees (> 0 left), is one output; cte/he are unused.
     """
 
     transport: EstimatorTransport = EstimatorTransport.NAMED_VALUE_FLOAT
@@ -79,9 +83,22 @@ class EstimatorMapping:
     debug_vect_name: str = "ACT"
     he_unit: AngleUnit = AngleUnit.DEG
     source_system: int | None = None
+    steer_name: str | None = None
 
     def __post_init__(self) -> None:
         from mavlink_io.errors import MavlinkIOError
+
+        if self.steer_name is not None:
+            if not self.steer_name or len(self.steer_name.encode()) > NAMED_VALUE_NAME_MAX:
+                raise MavlinkIOError(
+                    f"estimator mapping steer_name={self.steer_name!r}: expected 1 to "
+                    f"{NAMED_VALUE_NAME_MAX} bytes (MAVLink name field)"
+                )
+            if self.transport is not EstimatorTransport.NAMED_VALUE_FLOAT:
+                raise MavlinkIOError(
+                    "estimator mapping steer_name: a steering estimator publishes "
+                    f"NAMED_VALUE_FLOAT, found transport {self.transport.value!r}"
+                )
 
         for key in ("cte_name", "he_name", "debug_vect_name"):
             value = getattr(self, key)
@@ -366,6 +383,8 @@ class Decoder:
             self._c["ignored"] += 1
             return ()
         name = _name(msg.name)
+        if self.mapping.steer_name is not None:
+            return self._steering(msg, name, t_ns)
         if name not in (self._cte_key, self._he_key):
             self._c["ignored"] += 1
             return ()
@@ -391,6 +410,20 @@ class Decoder:
             return self._emit_estimator(t_ns, cte, he, tb)
         self._pending = (tb, cte, he)
         return ()
+
+    def _steering(self, msg, name: str, t_ns: int) -> tuple[Sample, ...]:
+        """One steering-angle output (degrees on the wire)."""
+        if name != self.mapping.steer_name:
+            self._c["ignored"] += 1
+            return ()
+        if not self._estimator_source_ok(msg):
+            return ()
+        value = float(msg.value)
+        if not self._in_order(int(msg.time_boot_ms), value, 0.0):
+            return ()
+        if math.isnan(value):
+            self._c["estimator_nan"] += 1
+        return (EstimatorOutput(t_ns, math.nan, math.nan, math.radians(value)),)
 
     def _debug_vect(self, msg, t_ns: int) -> tuple[Sample, ...]:
         m = self.mapping

@@ -88,14 +88,17 @@ class VehicleState:
 
 @dataclass(frozen=True, slots=True)
 class EstimatorOutput:
-    """The learned component's outputs at one frame: cte (m, > 0 left) and he (rad, > 0 nose left).
+    """The learned component's outputs at one frame: cte (m, > 0 left) and he (rad, > 0 nose left)
+    for a TinyTaxiNet-like estimator, or ``steer_rad`` (> 0 left) for a steering-angle estimator
+    (a Dave-2-like lane keeper; its cte and he are then NaN).
 
-    Either value may be NaN when the estimator published garbage; the core counts and drops it.
+    A value may be NaN when the estimator published garbage; the core counts and drops it.
     """
 
     t_ns: int
     cte_m: float
     he_rad: float
+    steer_rad: float = float("nan")
 
 
 Sample = (

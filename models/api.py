@@ -62,11 +62,31 @@ class FeatureSchema:
 
     @classmethod
     def for_target(cls, target: str) -> FeatureSchema:
-        """``target`` is the requirement name, ``cte`` or ``he``."""
+        """``target`` is the requirement name, ``cte`` or ``he`` (the taxiing aircraft)."""
         names = {"cte": "y_cte_m", "he": "y_he_deg"}
         if target not in names:
             raise ValueError(f"target: expected one of {sorted(names)}, found {target!r}")
         return cls(target=names[target])
+
+    @classmethod
+    def for_case(cls, case: str, target: str) -> FeatureSchema:
+        """The study's inputs for a dataset case (models.dataset.CASES): ``act`` as
+        :meth:`for_target`; ``ads`` (the lane-keeping car, cte only): the steering-angle
+        estimate as the past input, weather as the categorical and its intensity and the
+        start cte as the real static inputs."""
+        if case == "act":
+            return cls.for_target(target)
+        if case == "ads":
+            if target != "cte":
+                raise ValueError(f"target: the ADS case has only 'cte', found {target!r}")
+            return cls(
+                target="y_cte_m",
+                past_real=("sa_est_deg",),
+                static_cat=("weather",),
+                static_cat_cardinality=(4,),
+                static_real=("intensity_pct", "start_cte_m"),
+            )
+        raise ValueError(f"case: expected 'act' or 'ads', found {case!r}")
 
 
 class Window(NamedTuple):

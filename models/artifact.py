@@ -28,7 +28,8 @@ from models.windowing import Normalizer
 FORMAT = "companion-forecaster"
 FORMAT_VERSION = 1
 DEFAULTS_DIR = Path(__file__).resolve().parent / "defaults"
-DEFAULT_FILES = {"cte": "tft_cte.pt", "he": "tft_he.pt"}
+# default:<name> -> the shipped file: the taxiing aircraft's cte and he, the lane-keeping car's.
+DEFAULT_FILES = {"cte": "tft_cte.pt", "he": "tft_he.pt", "ads": "tft_ads.pt"}
 
 
 def _package_version() -> str:
@@ -106,7 +107,9 @@ def resolve(path: str | Path) -> Path:
     if text.startswith("default:"):
         target = text.split(":", 1)[1]
         if target not in DEFAULT_FILES:
-            raise ArtifactError(f"model {text!r}: expected default:cte or default:he")
+            raise ArtifactError(
+                f"model {text!r}: expected one of {['default:' + k for k in DEFAULT_FILES]}"
+            )
         return DEFAULTS_DIR / DEFAULT_FILES[target]
     return Path(path)
 

@@ -143,7 +143,9 @@ def timelines(
         o0, o1 = int(w.origin[a]), int(w.origin[b - 1])
         t = np.arange(o1 + h - o0 + 1) * dt_s
         rows = first_row[int(w.episode[a])] + np.arange(o0, o1 + h + 1)
-        viol = {r: intervals(t, cols[c][rows] >= 0.0) for r, c in METRIC_COLUMNS.items()}
+        viol = {
+            r: intervals(t, cols[c][rows] >= 0.0) for r, c in METRIC_COLUMNS.items() if c in cols
+        }
         warns = {target: intervals(t[: b - a], warn[a:b], end_s=(b - a) * dt_s)}
         out.append(Timeline((b - a) * dt_s, warns, viol))
     return out

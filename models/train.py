@@ -112,7 +112,7 @@ def train(config: TrainConfig, dataset) -> TrainResult:
     torch.manual_seed(config.seed)
     rng = np.random.default_rng(config.seed)
     device = _device(config.device)
-    schema = FeatureSchema.for_target(config.target)
+    schema = FeatureSchema.for_case(getattr(dataset, "case", "act"), config.target)
     if config.past_real is not None:
         schema = replace(schema, past_real=tuple(config.past_real))
     k, h = config.context_length, config.horizon

@@ -41,6 +41,7 @@ from mavlink_io.profiles import profile_info
 from mavlink_io.statustext import StatusTextAssembler
 from mavlink_io.tlog import TlogWriter
 from mavlink_io.wire import Encoder
+from sim.ads.emulation import departures, off_road
 from sim.emulator_config import (  # noqa: F401 - re-exported: the emulator's public types
     EmulatorConfig,
     EmulatorSummary,
@@ -80,15 +81,15 @@ class Emulator:
         on_event: Callable[[float, str, str], None] | None = None,
         link_factory: Callable[..., MavlinkLink] | None = None,
     ) -> None:
+        from sim.ads.emulation import make_world
         from sim.scenarios import sample_scenarios
-        from sim.world import TaxiWorld
 
         self.config = cfg = config or EmulatorConfig()
         if not cfg.speedup > 0:
             raise SimError(f"speedup = {cfg.speedup}: expected > 0")
         self.info = profile_info(cfg.profile)
-        scenario = cfg.scenario or sample_scenarios(1, cfg.seed)[0]
-        self.world = TaxiWorld([scenario], seed=cfg.seed, indices=[0])
+        scenario = cfg.ads or cfg.scenario or sample_scenarios(1, cfg.seed)[0]
+        self.world = make_world(scenario, cfg.seed)
         self.telemetry = TelemetryBuilder(self.world, cfg.mapping)
         self._tlog = TlogWriter(record, clock_us=self.telemetry.unix_us) if record else None
         make = link_factory or MavlinkLink
@@ -116,6 +117,7 @@ class Emulator:
         self.max_abs_cte_m = abs(float(self.world.cte_m[0]))
         self.max_abs_he_rad = abs(float(self.world.he_rad[0]))
         self.left_runway = False
+        self.first_departure_s: float | None = None
         self.pilot_took_over_s: float | None = None
         self.stopped_s: float | None = None
         self._ended_s: float | None = None
@@ -193,14 +195,14 @@ class Emulator:
         """Start another taxi run on the same autopilot (no reboot: time_boot_ms goes on, the
         stream rates asked for stay): a new world for ``scenario`` on ``seed``, fault times
         relative to its start. The aircraft was repositioned: the caller gives it time."""
-        from sim.world import TaxiWorld
+        from sim.ads.emulation import make_world
 
         cfg = dataclasses.replace(
             self.config, seed=seed, scenario=scenario, faults=faults or FaultConfig()
         )
         boot_t = self.telemetry.boot_t_s - self.t_s  # the new world starts at t = 0
         self.config = cfg
-        self.world = TaxiWorld([scenario], seed=seed, indices=[0])
+        self.world = make_world(scenario, seed)
         self.telemetry = TelemetryBuilder(self.world, cfg.mapping)
         self.telemetry.boot_t_s = boot_t
         self._rng = np.random.default_rng([seed, 0xFA17])
@@ -213,6 +215,7 @@ class Emulator:
         self.max_abs_cte_m = abs(float(self.world.cte_m[0]))
         self.max_abs_he_rad = abs(float(self.world.he_rad[0]))
         self.left_runway = False
+        self.first_departure_s = None
         self.pilot_took_over_s = self.stopped_s = self._ended_s = None
         self._silent_until = -1.0
         self._reboots_due = sorted(cfg.faults.reboots)
@@ -257,6 +260,8 @@ class Emulator:
             signing=self.signing.enabled,
             rejected_unsigned=self.signing.rejected_unsigned,
             rejected_bad_signature=self.signing.rejected_bad_signature,
+            departures=departures(self.world),
+            first_departure_s=self.first_departure_s,
         )
 
     def close(self) -> None:
@@ -302,6 +307,10 @@ class Emulator:
             self.first_he_violation_s = t
             self._event("violation", f"he {math.degrees(float(w.he_rad[0])):+.2f} deg")
         self.left_runway |= cte > w.runway.width_m / 2
+        if self.first_departure_s is None and off_road(w):  # the ADS car left the road
+            self.first_departure_s = t
+            self.left_runway = True
+            self._event("departure", "the car left the road")
         if self.stopped_s is None and bool(w.stopped[0]) and bool(w.brake[0]):
             self.stopped_s = t
             self._event("stopped", f"at cte {float(w.cte_m[0]):+.2f} m")

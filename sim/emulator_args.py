@@ -32,6 +32,9 @@ def add_emulator_arguments(p: argparse.ArgumentParser) -> None:
         "wrongly signed packets are dropped and counted",
     )
     add_emulator_run_arguments(p)
+    from sim.ads.emulation import add_ads_arguments
+
+    add_ads_arguments(p)
 
 
 def _interval(text: str) -> tuple[float, float]:

@@ -10,6 +10,7 @@ from dataclasses import asdict, dataclass, field
 from companion.scenario import Scenario
 from mavlink_io.decode import EstimatorMapping
 from mavlink_io.profiles import AutopilotProfile
+from sim.ads.scenarios import AdsScenario
 
 
 @dataclass(frozen=True)
@@ -50,6 +51,9 @@ class EmulatorConfig:
     # 32-byte MAVLink 2 signing key: sign everything sent, accept only correctly signed packets
     # (ArduPilot with signing enabled). None: no signing, unsigned packets accepted.
     signing_key: bytes | None = field(default=None, repr=False)
+    # The lane-keeping ADS instead of the taxiing aircraft (sim/ads/emulation.py): the car on
+    # the built-in circuit in this weather; ``mapping`` then names a steering estimator.
+    ads: AdsScenario | None = None
 
 
 @dataclass(frozen=True)
@@ -87,6 +91,8 @@ class EmulatorSummary:
     signing: bool  # --signing-key given: only correctly signed packets were accepted
     rejected_unsigned: int  # dropped: no signature (MAVLink 2 unsigned, or MAVLink 1)
     rejected_bad_signature: int  # dropped: signed, but wrong key or a replayed/old timestamp
+    departures: int = 0  # ADS: times the car left the track (and was reset)
+    first_departure_s: float | None = None
 
     def to_json(self) -> str:
         return json.dumps(asdict(self))
@@ -120,7 +126,12 @@ def config_from_args(args) -> EmulatorConfig:
         getattr(args, "start_cte", None),
         getattr(args, "start_he", None),
     )
+    from sim.ads.emulation import ads_from_args
+
+    ads, mapping = ads_from_args(args)
     return EmulatorConfig(
+        mapping=mapping,
+        ads=ads,
         profile=AutopilotProfile(args.profile),
         seed=seed,
         scenario=scenario,

@@ -65,7 +65,8 @@ def utc_start_us(period: PeriodOfDay) -> int:
 
 
 class TelemetryBuilder:
-    """Builds the messages of vehicle 0 of ``world`` (a sim.world.TaxiWorld)."""
+    """Builds the messages of vehicle 0 of ``world`` (a sim.world.TaxiWorld, or the ADS's
+    sim.ads.world.AdsWorld with a steering-estimator ``mapping``)."""
 
     def __init__(self, world, mapping: EstimatorMapping | None = None) -> None:
         self.world = world
@@ -167,6 +168,9 @@ class TelemetryBuilder:
     def estimator(self, nan: bool = False) -> tuple[m.OutMessage, ...]:
         """The learned component's latest output on the wire (NaN when ``nan``)."""
         w, mp = self.world, self.mapping
+        if mp.steer_name is not None:  # a steering-angle estimator (the ADS), degrees
+            sa = math.nan if nan else math.degrees(float(w.sa_est_rad[0]))
+            return (m.NamedValueFloat(self.boot_ms(), mp.steer_name, sa),)
         cte = math.nan if nan else float(w.cte_est_m[0])
         he = math.nan if nan else mp.he_to_wire(float(w.he_est_rad[0]))
         tb = self.boot_ms()

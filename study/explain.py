@@ -1,7 +1,7 @@
 """Which scenarios does the monitor get wrong? A regression tree of per-scenario F3.
 
-As in the study's discussion: features are the scenario parameters (period of day, cloud cover,
-start cte, start he), the target is the F3 the monitor reaches on that scenario's test part; a
+As in the study's discussion: features are the scenario parameters (ACT: period of day, cloud
+cover, start cte, start he; ADS: weather, its intensity, start cte), the target is the F3 the monitor reaches on that scenario's test part; a
 grid search over maximum depth and minimum samples per leaf, scored by mean squared error with
 10-fold cross-validation, picks the tree; we report its R^2 and the rules of the leaves with the
 lowest mean F3.
@@ -18,14 +18,15 @@ from pathlib import Path
 
 import numpy as np
 
-from companion.scenario import CloudCover, PeriodOfDay
+from companion.scenario import CloudCover, PeriodOfDay, Weather
 from study.errors import StudyError
-from study.schema import SCENARIO_FEATURES, qkey
+from study.schema import CASE_SCENARIO_FEATURES, qkey
 from study.stats import f_beta_counts
 
 CATEGORIES = {
     "period": {int(p): p.name.lower() for p in PeriodOfDay},
     "cloud": {int(c): c.name.lower() for c in CloudCover},
+    "weather": {int(w): w.name.lower() for w in Weather},
 }
 DEPTHS = (1, 2, 3, 4, 5, 6, 8)
 MIN_LEAF = (1, 2, 5, 10, 20, 50)
@@ -115,7 +116,11 @@ def _leaf_rules(tree, features: tuple[str, ...]) -> list[Leaf]:
     def walk(node: int, bounds: dict[str, list[float]], cats: dict[str, set[int]]) -> None:
         if t.children_left[node] == -1:
             out.append(
-                Leaf(_render(bounds, cats), float(t.value[node][0][0]), int(t.n_node_samples[node]))
+                Leaf(
+                    _render(bounds, cats, features),
+                    float(t.value[node][0][0]),
+                    int(t.n_node_samples[node]),
+                )
             )
             return
         name = features[t.feature[node]]
@@ -137,9 +142,11 @@ def _leaf_rules(tree, features: tuple[str, ...]) -> list[Leaf]:
     return out
 
 
-def _render(bounds: dict[str, list[float]], cats: dict[str, set[int]]) -> tuple[str, ...]:
+def _render(
+    bounds: dict[str, list[float]], cats: dict[str, set[int]], features: tuple[str, ...]
+) -> tuple[str, ...]:
     parts = []
-    for name in SCENARIO_FEATURES:
+    for name in features:
         if name in cats and cats[name] != set(CATEGORIES[name]):
             parts.append(
                 f"{name} in {{{', '.join(CATEGORIES[name][c] for c in sorted(cats[name]))}}}"
@@ -171,10 +178,12 @@ def scenario_table(
         )
     if f"tp_{q}" not in sel[0]:
         raise StudyError(f"explain: quantile {q} has no violation counts (expected q >= 0.5)")
+    # The case's scenario parameters, told apart by the columns per_scenario.csv has.
+    features = next(f for f in CASE_SCENARIO_FEATURES.values() if all(k in sel[0] for k in f))
     pooled: dict[int, list] = {}
     for r in sel:
         ep = int(r["episode"])
-        acc = pooled.setdefault(ep, [[float(r[f]) for f in SCENARIO_FEATURES], 0, 0, 0])
+        acc = pooled.setdefault(ep, [[float(r[f]) for f in features], 0, 0, 0])
         acc[1] += int(r[f"tp_{q}"])
         acc[2] += int(r[f"fp_{q}"])
         acc[3] += int(r[f"fn_{q}"])
@@ -187,8 +196,8 @@ def scenario_table(
             continue
         xs.append(feats)
         ys.append(f3)
-    x = np.asarray(xs, dtype=float).reshape(-1, len(SCENARIO_FEATURES))
-    return ScenarioTable(SCENARIO_FEATURES, x, np.asarray(ys, dtype=float), dropped)
+    x = np.asarray(xs, dtype=float).reshape(-1, len(features))
+    return ScenarioTable(features, x, np.asarray(ys, dtype=float), dropped)
 
 
 def explain_results(

@@ -18,6 +18,7 @@ from typing import Any
 from study.errors import StudyConfigError
 
 MODELS = ("tft", "mqcnn", "seq2seq", "deepar")
+CASES = ("act", "ads")  # models.dataset.CASES: the taxiing aircraft, the lane-keeping car
 TARGETS = ("cte", "he")
 STRATEGIES = ("grid", "random", "none")
 BACKENDS = ("local", "ray")
@@ -27,11 +28,15 @@ HParams = tuple[tuple[str, Any], ...]
 
 @dataclass(frozen=True)
 class DatasetSpec:
-    """Either an existing dataset ``path`` or a dataset generated into the study folder."""
+    """Either an existing dataset ``path`` or a dataset generated into the study folder: for
+    the ACT case ``scenarios`` LHS scenarios, for the ADS case the ``design`` ("study": the
+    study's 31 runs; "lhs": ``runs`` scenarios)."""
 
     path: str | None = None
     scenarios: int | None = None
     seed: int | None = None
+    design: str | None = None
+    runs: int | None = None
 
 
 @dataclass(frozen=True)
@@ -76,6 +81,7 @@ class StudyConfig:
     device: str = "cpu"
     refit: bool = False
     eval_max_episodes: int | None = None
+    case: str = "act"
     source: dict = field(default_factory=dict, compare=False, hash=False)
 
     @property
@@ -190,7 +196,7 @@ def parse_config(raw: Any, source: str = "<config>") -> StudyConfig:
     known = {
         "name", "dataset", "models", "targets", "horizons", "context_multipliers", "reference",
         "repetitions", "seed", "hpsearch", "training", "rq3_quantile", "latency_windows", "device",
-        "refit", "eval_max_episodes",
+        "refit", "eval_max_episodes", "case",
     }  # fmt: skip
     unknown = sorted(set(raw) - known)
     if unknown:
@@ -198,6 +204,9 @@ def parse_config(raw: Any, source: str = "<config>") -> StudyConfig:
             f"{source}: unknown key(s) {unknown}; expected some of {sorted(known)}"
         )
 
+    case = raw.get("case", "act")
+    if case not in CASES:
+        raise StudyConfigError(f"case: expected one of {list(CASES)}, found {case!r}")
     ds_raw = _need(raw, "dataset", source)
     if not isinstance(ds_raw, dict) or ("path" in ds_raw) == ("generate" in ds_raw):
         raise StudyConfigError(
@@ -205,6 +214,22 @@ def parse_config(raw: Any, source: str = "<config>") -> StudyConfig:
         )
     if "path" in ds_raw:
         dataset = DatasetSpec(path=str(ds_raw["path"]))
+    elif case == "ads":
+        gen = ds_raw["generate"] or {}
+        design = gen.get("design", "study")
+        if design not in ("study", "lhs"):
+            raise StudyConfigError(
+                f"dataset.generate.design: expected 'study' or 'lhs', found {design!r}"
+            )
+        runs = gen.get("runs")
+        if design == "lhs" and (isinstance(runs, bool) or not isinstance(runs, int) or runs < 2):
+            raise StudyConfigError(
+                f"dataset.generate.runs: expected an integer >= 2 with design lhs, found {runs!r}"
+            )
+        s = gen.get("seed", 0)
+        if isinstance(s, bool) or not isinstance(s, int):
+            raise StudyConfigError(f"dataset.generate.seed: expected an integer, found {s!r}")
+        dataset = DatasetSpec(seed=s, design=design, runs=runs if design == "lhs" else None)
     else:
         gen = ds_raw["generate"] or {}
         n = gen.get("scenarios")
@@ -219,6 +244,8 @@ def parse_config(raw: Any, source: str = "<config>") -> StudyConfig:
 
     models = _choice_list(_need(raw, "models", source), "models", MODELS)
     targets = _choice_list(_need(raw, "targets", source), "targets", TARGETS)
+    if case == "ads" and targets != ("cte",):
+        raise StudyConfigError(f"targets: the ADS case has only [cte], found {list(targets)}")
     horizons = _int_list(_need(raw, "horizons", source), "horizons")
     cms = _int_list(_need(raw, "context_multipliers", source), "context_multipliers")
     # Default: the paper's practical window (h=3, cm=3) when it is in the grid.
@@ -309,6 +336,7 @@ def parse_config(raw: Any, source: str = "<config>") -> StudyConfig:
         device=device,
         refit=refit,
         eval_max_episodes=n_ep,
+        case=case,
         source=raw,
     )
 

@@ -116,12 +116,12 @@ def write_rows_csv(path: Path, results: Sequence[TrialResult], quantiles: Sequen
     _write_csv(path, cols, lines)
 
 
-def write_scenarios_csv(path: Path, results: Sequence[TrialResult]) -> None:
+def write_scenarios_csv(path: Path, results: Sequence[TrialResult], case: str = "act") -> None:
     lines = []
     for r in results:
         for s in r.scenarios:
             lines.append({**r.identity(), **s})
-    _write_csv(path, scenario_columns(), lines)
+    _write_csv(path, scenario_columns(case=case), lines)
 
 
 def _write_csv(path: Path, cols: Sequence[str], rows: Sequence[dict]) -> None:
@@ -157,12 +157,19 @@ def resolve_dataset(config: StudyConfig, out_dir: Path, config_dir: Path | None 
     target = out_dir / "dataset.parquet"
     if not target.is_file():
         from models.dataset import save_dataset
-        from sim.generate import generate_dataset
 
-        # One process: the study's own workers are the parallelism; deterministic for the seed.
-        ds = generate_dataset(
-            config.dataset.scenarios, config.dataset.seed, workers=1, progress=False
-        )
+        if config.case == "ads":
+            from sim.ads.generate import generate_ads_dataset
+
+            spec = config.dataset
+            ds = generate_ads_dataset(spec.design or "study", spec.runs, spec.seed or 0)
+        else:
+            from sim.generate import generate_dataset
+
+            # One process: the study's own workers are the parallelism; deterministic.
+            ds = generate_dataset(
+                config.dataset.scenarios, config.dataset.seed, workers=1, progress=False
+            )
         save_dataset(ds, target)
     return target
 
@@ -206,7 +213,12 @@ def run_study(
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     ds_path = resolve_dataset(config, out, config_dir)
-    dataset_fp = fingerprint(load_dataset(ds_path))
+    dataset = load_dataset(ds_path)
+    if dataset.case != config.case:
+        raise StudyError(
+            f"dataset {ds_path}: case {dataset.case!r}, the study config says case {config.case!r}"
+        )
+    dataset_fp = fingerprint(dataset)
     (out / "config.yaml").write_text(
         yaml.safe_dump(_effective_config(config, ds_path, backend), sort_keys=False)
     )
@@ -250,7 +262,7 @@ def run_study(
     finally:
         be.close()
     write_rows_csv(out / "results.csv", fin_res, options.quantiles)
-    write_scenarios_csv(out / "per_scenario.csv", fin_res)
+    write_scenarios_csv(out / "per_scenario.csv", fin_res, config.case)
     tables_path = None
     if write_tables:
         from study.tables import write_tables

@@ -29,6 +29,11 @@ SCENARIO_COLUMNS: tuple[str, ...] = (
     "n_windows",
 )
 SCENARIO_FEATURES: tuple[str, ...] = ("period", "cloud", "start_cte_m", "start_he_deg")
+# The scenario parameters of each dataset case (models.dataset.CASES' static columns).
+CASE_SCENARIO_FEATURES: dict[str, tuple[str, ...]] = {
+    "act": SCENARIO_FEATURES,
+    "ads": ("weather", "intensity_pct", "start_cte_m"),
+}
 # Values that are measurements of this machine at this moment, not functions of the seed: the
 # Ray-versus-local equality check and resume checks leave them out.
 MEASURED_COLUMNS: tuple[str, ...] = (
@@ -62,9 +67,9 @@ def row_columns(quantiles: Sequence[float] = QUANTILES) -> tuple[str, ...]:
     return tuple(cols)
 
 
-def scenario_columns(quantiles: Sequence[float] = QUANTILES) -> tuple[str, ...]:
+def scenario_columns(quantiles: Sequence[float] = QUANTILES, case: str = "act") -> tuple[str, ...]:
     """Columns of per_scenario.csv: trial identity, scenario, counts per violation quantile."""
-    cols = [*IDENTITY_COLUMNS, *SCENARIO_COLUMNS]
+    cols = [*IDENTITY_COLUMNS, "episode", *CASE_SCENARIO_FEATURES[case], "n_windows"]
     for q in violation_quantiles(quantiles):
         cols += [f"{m}_{qkey(q)}" for m in COUNTS]
     return tuple(cols)

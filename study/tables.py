@@ -117,22 +117,48 @@ def _pairs_block(rows, models, target, h, cm, cols: Sequence[tuple[str, str]]) -
     return body
 
 
-def _published(metric: str, target: str, models, cols, digits: int, half_digits: int) -> list[str]:
+def _published(
+    metric: str, target: str, models, cols, digits: int, half_digits: int, case: str = "act"
+) -> list[str]:
     """The paper's table for ``metric`` beside ours (its window and 30 runs), if it has one."""
     from study import published
 
+    table = published.PUBLISHED_ADS if case == "ads" else published.PUBLISHED
     body = []
     for m in models:
-        pub = published.PUBLISHED.get((metric, target, m))
+        pub = table.get((metric, target, m))
         if pub is None:
             continue
         cells = [pub.get(c.removeprefix("q=")) for c, _ in cols]
         body.append([NAMES[m], *[_fmt(*v, digits, half_digits) if v else "n/a" for v in cells]])
     if not body:
         return []
-    h, cm = published.WINDOW
+    h, cm = published.ADS_WINDOW if case == "ads" else published.WINDOW
     note = f"Published (paper, h={h}, cm={cm}, {published.REPETITIONS} runs):"
     return [note, "", *_table(["Model", *[c for c, _ in cols]], body)]
+
+
+def _published_tests(metric: str, target: str, models, cols, case: str) -> list[str]:
+    """The paper's Mann-Whitney p and A12 for ``metric`` (transcribed for ADS only)."""
+    from study import published
+
+    if case != "ads":
+        return []
+    body = []
+    for a, b in itertools.combinations(models, 2):
+        pub = published.PUBLISHED_ADS_TESTS.get((metric, target, a, b))
+        flip = pub is None
+        if flip:  # the paper lists the pair the other way round: A12(b, a) = 1 - A12(a, b)
+            pub = published.PUBLISHED_ADS_TESTS.get((metric, target, b, a))
+        if pub is None:
+            continue
+        line = [NAMES[a], NAMES[b]]
+        for c, _ in cols:
+            p, a12 = pub[c.removeprefix("q=")]
+            line += [f"{p:.2e}", f"{(1.0 - a12) if flip else a12:.2f}"]
+        body.append(line)
+    header = ["A", "B", *[x for c, _ in cols for x in (f"p {c}", f"A12 {c}")]]
+    return ["Published (paper, 30 runs):", "", *_table(header, body)] if body else []
 
 
 def _num(x: float, fmt: str) -> str:
@@ -155,7 +181,12 @@ def hparams_section(out_dir: Path, config: StudyConfig) -> list[str]:
         ),
         "",
     ]
-    header = ["Model", "Hyper-parameter", "Value range", *[f"ACT_{t}" for t in config.targets]]
+    header = [
+        "Model",
+        "Hyper-parameter",
+        "Value range",
+        *[f"{config.case.upper()}_{t}" for t in config.targets],
+    ]
     body = []
     for m in _ordered_models(config.models):
         space = dict(config.hpsearch.space_for(m))
@@ -182,6 +213,7 @@ def hparams_section(out_dir: Path, config: StudyConfig) -> list[str]:
 
 def rq1_rq2_sections(rows, config: StudyConfig, quantiles: Sequence[float]) -> list[str]:
     models = _ordered_models(config.models)
+    case = config.case.upper()
     h, cm = config.reference
     n = len(_select(rows, model=models[0], target=config.targets[0], horizon=float(h),
                     context_multiplier=float(cm)))  # fmt: skip
@@ -190,10 +222,10 @@ def rq1_rq2_sections(rows, config: StudyConfig, quantiles: Sequence[float]) -> l
     out = [f"## RQ1: safety-metric forecast accuracy (h={h}, cm={cm})", ""]
     out += [f"q-Risk, mean ± half the 95% CI over {n} runs; lowest in bold.", ""]
     for t in config.targets:
-        out += [f"### ACT_{t}", ""]
+        out += [f"### {case}_{t}", ""]
         body = _metric_block(rows, models, t, h, cm, qcols, 3, 4, lower=True)
         out += _table(["Model", *[c for c, _ in qcols]], body)
-        out += _published("qrisk", t, models, qcols, 3, 4)
+        out += _published("qrisk", t, models, qcols, 3, 4, config.case)
     out += ["### RQ1 statistics: Mann-Whitney U p and Vargha-Delaney A12 of q-Risk", ""]
     out += [
         "A12 is P(q-Risk of A > q-Risk of B); above 0.71 means B is better with a large effect.",
@@ -201,13 +233,14 @@ def rq1_rq2_sections(rows, config: StudyConfig, quantiles: Sequence[float]) -> l
     ]
     header = ["A", "B", *[x for c, _ in qcols for x in (f"p {c}", f"A12 {c}")]]
     for t in config.targets:
-        out += [f"ACT_{t}", ""]
+        out += [f"{case}_{t}", ""]
         out += _table(header, _pairs_block(rows, models, t, h, cm, qcols))
+        out += _published_tests("qrisk", t, models, qcols, config.case)
 
     out += [f"## RQ2: safety-violation prediction accuracy (h={h}, cm={cm})", ""]
     out += [f"Mean ± half the 95% CI over {n} runs; highest F3 in bold.", ""]
     for t in config.targets:
-        out += [f"### ACT_{t}", ""]
+        out += [f"### {case}_{t}", ""]
         for metric, digits, half_digits in (
             ("fn", 1, 1), ("fp", 1, 1), ("precision", 3, 4), ("recall", 3, 4), ("f3", 3, 4)
         ):  # fmt: skip
@@ -216,14 +249,15 @@ def rq1_rq2_sections(rows, config: StudyConfig, quantiles: Sequence[float]) -> l
             body = _metric_block(rows, models, t, h, cm, cols, digits, half_digits, lower)
             out += [f"{metric.upper() if len(metric) == 2 else metric.capitalize()}", ""]
             out += _table(["Model", *[c for c, _ in cols]], body)
-            out += _published(metric, t, models, cols, digits, half_digits)
+            out += _published(metric, t, models, cols, digits, half_digits, config.case)
     out += ["### RQ2 statistics: Mann-Whitney U p and Vargha-Delaney A12 of F3", ""]
     out += ["A12 is P(F3 of A > F3 of B).", ""]
     fcols = [(f"q={qkey(q)}", f"f3_{qkey(q)}") for q in vq]
     header = ["A", "B", *[x for c, _ in fcols for x in (f"p {c}", f"A12 {c}")]]
     for t in config.targets:
-        out += [f"ACT_{t}", ""]
+        out += [f"{case}_{t}", ""]
         out += _table(header, _pairs_block(rows, models, t, h, cm, fcols))
+        out += _published_tests("f3", t, models, fcols, config.case)
     return out
 
 
@@ -240,7 +274,7 @@ def rq3_section(rows, config: StudyConfig, out_dir: Path, plot: bool) -> list[st
     q = qkey(config.rq3_quantile)
     out = [f"## RQ3: sensitivity to the window (q={q})", ""]
     for t in config.targets:
-        out += [f"### ACT_{t}", ""]
+        out += [f"### {config.case.upper()}_{t}", ""]
         header = ["Model", "h", "cm", *[name for name, _ in RQ3_METRICS]]
         body = []
         for m in models:
@@ -254,7 +288,7 @@ def rq3_section(rows, config: StudyConfig, out_dir: Path, plot: bool) -> list[st
         if plot:
             name = f"rq3_{t}.png"
             _plot_grid(rows, config, t, [(n, f"{c}_{q}") for n, c in RQ3_METRICS], out_dir / name)
-            out += [f"![RQ3 ACT_{t}]({name})", ""]
+            out += [f"![RQ3 {config.case.upper()}_{t}]({name})", ""]
     return out
 
 
@@ -270,7 +304,7 @@ def rq4_section(rows, config: StudyConfig, out_dir: Path, plot: bool) -> list[st
         "",
     ]
     for t in config.targets:
-        out += [f"### ACT_{t}", ""]
+        out += [f"### {config.case.upper()}_{t}", ""]
         header = ["Model", "h", "cm", *[name for name, _, _ in RQ4_METRICS]]
         body = []
         for m in models:
@@ -284,7 +318,7 @@ def rq4_section(rows, config: StudyConfig, out_dir: Path, plot: bool) -> list[st
         if plot:
             name = f"rq4_{t}.png"
             _plot_grid(rows, config, t, [(n, c) for n, c, _ in RQ4_METRICS], out_dir / name)
-            out += [f"![RQ4 ACT_{t}]({name})", ""]
+            out += [f"![RQ4 {config.case.upper()}_{t}]({name})", ""]
     return out
 
 
@@ -322,7 +356,7 @@ def _plot_grid(rows, config: StudyConfig, target: str, metrics, path: Path) -> N
             if j == 0:
                 ax.set_ylabel(label)
     axes[0][0].legend(fontsize="small")
-    fig.suptitle(f"ACT_{target}")
+    fig.suptitle(f"{config.case.upper()}_{target}")
     fig.tight_layout()
     fig.savefig(path, dpi=90)
     plt.close(fig)

@@ -36,7 +36,7 @@ def synthetic_trial(trial: Trial, dataset_arg: Any, options: TrialOptions) -> Tr
     row["val_loss"] = quality * (1.0 + abs(np.log10(lr) + 3.0)) + 0.01 * rng.random()
     for q in options.quantiles:
         row[f"qrisk_{qkey(q)}"] = 0.05 * quality * (1.0 + abs(q - 0.5)) + 0.002 * rng.random()
-    schema = FeatureSchema.for_target(trial.target)
+    schema = FeatureSchema.for_case(ds.case, trial.target)
     part = Part.TEST if trial.stage == "final" else Part.VAL
     k = trial.horizon * trial.context_multiplier
     w = make_windows(ds, schema, k, trial.horizon, part)
@@ -49,10 +49,9 @@ def synthetic_trial(trial: Trial, dataset_arg: Any, options: TrialOptions) -> Tr
         first = int(
             ds.offsets[int(np.flatnonzero(ds.columns["episode"][ds.offsets[:-1]] == ep)[0])]
         )
-        for f in ("period", "cloud"):
-            rec[f] = int(ds.columns[f][first])
-        for f in ("start_cte_m", "start_he_deg"):
-            rec[f] = float(ds.columns[f][first])
+        for f in ds.static_columns:
+            v = ds.columns[f][first]
+            rec[f] = int(v) if ds.columns[f].dtype.kind in "iu" else float(v)
         for q in violation_quantiles(options.quantiles):
             # Higher quantiles alarm more: miss less, false-alarm more.
             miss = rng.random(int(m.sum())) < quality * (1.0 - q) * 2.0

@@ -191,14 +191,11 @@ def per_scenario_counts(windows, pred: np.ndarray, dataset, quantiles) -> list[d
     for ep in episodes:
         m = windows.episode == ep
         i = where[int(ep)]
-        rec = {
-            "episode": int(ep),
-            "period": int(static["period"][i]),
-            "cloud": int(static["cloud"][i]),
-            "start_cte_m": float(static["start_cte_m"][i]),
-            "start_he_deg": float(static["start_he_deg"][i]),
-            "n_windows": int(m.sum()),
-        }
+        rec = {"episode": int(ep)}
+        for name, col in static.items():
+            v = col[i]
+            rec[name] = int(v) if col.dtype.kind in "iu" else float(v)
+        rec["n_windows"] = int(m.sum())
         for q in violation_quantiles(quantiles):
             predicted = pred[m, :, qi[q]].max(axis=1) >= 0.0
             a = actual[m]

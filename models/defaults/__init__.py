@@ -17,4 +17,14 @@ Both are TFTs (preset ``medium``, state 64) trained on ``companion dataset gener
   unsigned |cte| - 5) do not tell the model which edge it is near, so it cannot see whether
   the aircraft is heading for it; the 3 s horizon left the HOLD too little time.
 - ``tft_he.pt``: the study's inputs, h = 3, cm = 3, ``--y-noise-std 0.6``, an 8-minute budget.
+- ``tft_ads.pt`` (``default:ads``): the lane-keeping car (the study's second case study), the
+  study's ADS inputs (the steering-angle estimate and the metric; weather, intensity and start
+  cte), h = 3, cm = 1, preset ``small``, trained on 300 LHS runs of the ADS world (seed 100)
+  and evaluated on 300 others (seed 101)::
+
+      companion dataset generate --case ads --design lhs --runs 300 --seed 100 --out ads_lhs300_s100.parquet
+      companion dataset generate --case ads --design lhs --runs 300 --seed 101 --out ads_lhs300_s101.parquet
+      companion train --model tft --target cte --data ads_lhs300_s100.parquet --horizon 3 \
+          --context-multiplier 1 --preset small --epochs 60 --lr 0.003 --patience 6 --threads 1 \
+          --eval-data ads_lhs300_s101.parquet --out tft_ads.pt
 """

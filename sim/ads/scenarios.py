@@ -14,17 +14,24 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from companion.scenario import Weather
+from companion.scenario import PeriodOfDay, Weather
 from sim.errors import SimError
 
 
 @dataclass(frozen=True)
 class AdsScenario:
-    """One run's static description. ``start_frac``: start position as a fraction of the lap."""
+    """One run's static description. ``start_frac``: start position as a fraction of the lap.
+
+    A run starts on the centerline heading along it (``start_cte_m``, ``start_he_rad`` 0) in
+    the afternoon (``period``: the emulator's UTC clock); the names are the taxiing
+    scenario's, so the emulator reports both alike."""
 
     weather: Weather
     intensity_pct: float
     start_frac: float = 0.0
+    period: PeriodOfDay = PeriodOfDay.AFTERNOON
+    start_cte_m: float = 0.0
+    start_he_rad: float = 0.0
 
 
 def study_design() -> list[AdsScenario]:

@@ -29,7 +29,8 @@ cars reset by the last ``step()``. A car is ``done`` once it has covered one lap
 (``config.laps``).
 
 Overrides (the emulator's): ``brake[i] = True`` cuts the throttle and brakes to a stop with the
-steering centred (Rover HOLD).
+steering centred (Rover HOLD); ``pilot[i] = True``: a human drives, steering the ideal lane
+keeper's angle on the TRUE state (Plane MANUAL's pilot, for the emulator's semantics).
 
 Determinism: same scenarios, seed, indices and config give identical arrays, bit for bit.
 """
@@ -119,6 +120,8 @@ class AdsWorld:
         self.sa_est_rad = np.zeros(n)
         self.sa_ideal_rad = np.zeros(n)
         self.brake = np.zeros(n, bool)
+        self.pilot = np.zeros(n, bool)
+        self.accel_cmd_mps2 = np.zeros(n)
         self.done = np.zeros(n, bool)
         self.resets = np.zeros(n, np.int64)
         self.reset_now = np.zeros(n, bool)
@@ -182,7 +185,10 @@ class AdsWorld:
         active = ~self.done
         self.new_estimate = np.zeros(self.n, bool)
         self.reset_now = np.zeros(self.n, bool)
-        target = np.where(self.brake, 0.0, self.sa_est_rad)
+        target = self.sa_est_rad
+        if self.pilot.any():
+            target = np.where(self.pilot, self.sa_ideal_rad, target)
+        target = np.where(self.brake & ~self.pilot, 0.0, target)
         rate = math.radians(cfg.max_steer_rate_deg_s) * dt
         steer = self.steer_rad + np.clip(target - self.steer_rad, -rate, rate)
         accel = np.where(
@@ -190,6 +196,7 @@ class AdsWorld:
             -cfg.brake_mps2,
             np.clip((cfg.cruise_mps - self.speed_mps) / 1.0, -cfg.brake_mps2, cfg.accel_mps2),
         )
+        self.accel_cmd_mps2 = accel
         v0 = self.speed_mps
         v1 = np.maximum(v0 + accel * dt, 0.0)
         v = 0.5 * (v0 + v1)

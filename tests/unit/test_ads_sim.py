@@ -116,3 +116,44 @@ def test_ads_dataset_validation_names_the_bad_column():
     cols.pop("weather")
     with pytest.raises(DatasetError, match="missing column"):
         type(ds)(cols, ds.dt_s, case="ads")
+
+
+def test_ads_study_tables_put_the_published_ads_values_beside_ours(tmp_path):
+    """The study runner on an ADS dataset (stand-in trials): ADS_cte tables with the paper's
+    ADS values (h 3, cm 1) and its Mann-Whitney / A12 rows; explain over weather, intensity
+    and start cte."""
+    from study.explain import explain_results
+    from study.grid import parse_config
+    from study.runner import run_study
+    from study.testing import synthetic_trial
+
+    ds = generate_ads_dataset("lhs", runs=12, seed=3, config=AdsConfig(laps=0.5))
+    p = tmp_path / "ads.parquet"
+    save_dataset(ds, p)
+    raw = {
+        "name": "ads-unit", "case": "ads", "dataset": {"path": str(p)},
+        "models": ["tft", "mqcnn"], "targets": ["cte"], "horizons": [3],
+        "context_multipliers": [1], "reference": {"h": 3, "cm": 1}, "repetitions": 3,
+        "hpsearch": {"strategy": "grid", "runs_per_candidate": 1,
+                     "space": {"common": {"lr": [1e-3, 1e-2]}}},
+    }  # fmt: skip
+    out = tmp_path / "study"
+    run_study(parse_config(raw), out, trial_fn=synthetic_trial, progress=False)
+    text = (out / "tables.md").read_text()
+    assert "### ADS_cte" in text and "ACT_" not in text
+    assert "Published (paper, h=3, cm=1, 30 runs):" in text
+    assert "| MQCNN | TFT | 1.77e-03 | 0.26 |" in text  # tab:rq1-stat-test, ADS, q = 0.005
+    header = (out / "per_scenario.csv").read_text().splitlines()[0]
+    assert "weather" in header and "intensity_pct" in header and "period" not in header
+    ex = explain_results(out, model="tft", horizon=3, cm=1)
+    assert ex.n_scenarios >= 4
+
+
+def test_ads_study_config_refuses_the_he_requirement():
+    from study.errors import StudyConfigError
+    from study.grid import parse_config
+
+    raw = {"case": "ads", "dataset": {"generate": {"design": "study"}}, "models": ["tft"],
+           "targets": ["cte", "he"], "horizons": [3], "context_multipliers": [1]}  # fmt: skip
+    with pytest.raises(StudyConfigError, match="ADS case has only"):
+        parse_config(raw)

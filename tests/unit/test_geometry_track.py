@@ -3,9 +3,11 @@
 The reference never touches the Track code: each shape is written down analytically in a
 local ENU plane (straight legs and exact circular arcs), sampled every 1 cm, and a point's
 cte, he and along are taken from its nearest sample by brute force (signed by the cross
-product with the analytic tangent). Discretisation of the reference: <= 5 mm in along, far
-less in cte; the track's 1-degree chords on a 30 m arc are within 1.2 mm of the circle
-(sagitta r (1 - cos 0.5 deg)); the tolerances below are 2 cm and 0.3 deg.
+product with the analytic tangent). Error budget: the reference's sampling, <= 5 mm in along
+and far less in cte; the track's 1-degree chords (the default) lie within r (1 - cos 0.5 deg)
+of the circle (0.5 mm at r = 12 m, 1.2 mm at 30 m); the tangent interpolated along a chord,
+seen from a point c off an arc of radius r, is off by at most about (c / r) (chord angle / 2):
+0.21 deg at c = 5 m, r = 12 m, 0.15 deg at c = 9 m, r = 30 m. Tolerances: 2 cm and 0.3 deg.
 """
 
 from __future__ import annotations
@@ -255,13 +257,15 @@ def test_closed_lap_wraps_along_but_progress_cte_and_he_stay_continuous():
     along, cte, prog = np.array(along), np.array(cte), np.array(prog)
     assert np.all((along >= 0) & (along < track.length_m))
     assert np.count_nonzero(np.diff(along) < 0) == 1  # one wrap, at the end of lap 1
-    assert np.all(np.abs(np.diff(prog) - 1.0) < 0.05)  # progress never jumps
+    # Progress never jumps: 1 m per fix, give or take where the projection passes a chord's
+    # end on the inside of a bend (c x chord angle = 2 m x 1 deg = 3.5 cm).
+    assert np.all(np.abs(np.diff(prog) - 1.0) < 0.05)
     assert prog[-1] == pytest.approx(s[-1], abs=0.05)
     # On the inside of a turn an offset point is nearer the next 1-degree chord by up to
     # c (1 - cos 1 deg) = 0.3 mm at c = 2 m.
     assert np.max(np.abs(cte - 2.0)) < 1e-3
     dh = np.abs(np.remainder(np.diff(hdg) + math.pi, 2 * math.pi) - math.pi)
-    assert math.degrees(np.max(dh)) < 10.0  # 1 m steps on a 12 m radius: ~4.8 deg
+    assert math.degrees(np.max(dh)) < 10.0  # 1 m steps on a 10 m path radius: ~5.7 deg
 
 
 def test_two_point_track_equals_the_runway():

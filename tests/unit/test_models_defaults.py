@@ -51,3 +51,33 @@ def test_the_live_monitor_can_serve_the_shipped_model(target):
 
     fc = models.load_default(target)
     assert check_spec(Requirement(target), fc, 0.995) is None
+
+
+def test_the_shipped_ads_model_has_the_study_s_ads_inputs_and_window():
+    """default:ads: h 3, cm 1 (3 s of context), sa_est + the metric, weather, intensity and
+    start cte; served by a steering estimator's live history, refused by a cte/he one."""
+    from companion.decisions import Requirement
+    from companion.slots import check_spec
+
+    fc = models.load("default:ads")
+    spec = fc.spec
+    assert (spec.kind, spec.target, spec.horizon, spec.context_multiplier) == ("tft", "cte", 3, 1)
+    assert spec.schema == FeatureSchema.for_case("ads", "cte")
+    assert check_spec(Requirement.CTE, fc, 0.995, "steering") is None
+    assert check_spec(Requirement.CTE, fc, 0.995) is not None
+    out = fc.predict(
+        Window(
+            np.array([-4.0, -3.0, -1.5], np.float32),
+            np.array([[2.0], [1.0], [0.5]], np.float32),
+            np.array([1]),
+            np.array([90.0, 0.5], np.float32),
+        )
+    )
+    assert out.shape == (3, len(QUANTILES)) and np.all(np.diff(out, axis=-1) >= 0)
+    report = json.loads((DEFAULTS_DIR / "tft_ads.eval.json").read_text())
+    assert report["data"]["seed"] != 100 and set(report["violation"]) == {
+        "0.5",
+        "0.95",
+        "0.975",
+        "0.995",
+    }
