@@ -51,7 +51,7 @@ GRID = {
 _NOT_POLICY = ("he_intervene",)  # RequirementConfig.intervene of he, not a PolicyConfig field
 
 
-def record(seed, scenario, cfg, forecasters):
+def record(seed, scenario, cfg, forecasters, max_s: float = 400.0):
     """The warnings-only run and its per-cycle policy inputs {req: [(t, Forecast|None, Metric,
     reason)]} plus episode ends."""
     from harness.sim_driver import run_closed_loop
@@ -69,7 +69,9 @@ def record(seed, scenario, cfg, forecasters):
                 )
             rows.append((r.t_ns, r.episode.active, per))
 
-    run = run_closed_loop(seed, cfg, forecasters, False, scenario=scenario, on_cycle=on_cycle)
+    run = run_closed_loop(
+        seed, cfg, forecasters, False, scenario=scenario, on_cycle=on_cycle, max_s=max_s
+    )
     return run, rows
 
 

@@ -27,11 +27,9 @@ from companion.windows import (
 from models.api import Forecaster
 
 _CARDINALITY = {"period": 3, "cloud": 4, "weather": 4}
-# Past inputs a kind of estimator does not produce (their history column holds 0).
-_NOT_FROM = {
-    "steering": {"cte_est_m", "he_est_deg", "cte_est_out_m", "he_est_out_deg"},
-    "cte_he": {"sa_est_deg"},
-}
+# Estimator outputs a kind of estimator does not produce (their history column holds 0); a
+# derived input is refused when one of its sources is among them.
+_NOT_FROM = {"steering": {"cte_est_m", "he_est_deg"}, "cte_he": {"sa_est_deg"}}
 
 
 def _estimator_inputs(name: str) -> set[str]:

@@ -88,3 +88,20 @@ def test_closed_loop_on_the_circuit_holds_the_car_on_the_road():
     assert on.first_departure_s is None
     assert on.action_applied_s < departs
     assert {a.requirement for a in on.alerts} <= {None, "cte"}
+
+
+def test_the_emulator_publishes_the_steering_estimate_in_degrees():
+    from mavlink_io import messages as m
+    from sim.ads.emulation import make_world
+    from sim.ads.scenarios import AdsScenario
+    from sim.emulator_telemetry import TelemetryBuilder
+
+    w = make_world(AdsScenario(Weather.RAIN, 70.0), seed=3)
+    for _ in range(30):
+        w.step()
+    tel = TelemetryBuilder(w, EstimatorMapping(steer_name="ADS_SA"))
+    (msg,) = tel.estimator()
+    assert isinstance(msg, m.NamedValueFloat) and msg.name == "ADS_SA"
+    assert msg.value == pytest.approx(math.degrees(float(w.sa_est_rad[0])))
+    (nan,) = tel.estimator(nan=True)
+    assert math.isnan(nan.value)
