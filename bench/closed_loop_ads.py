@@ -226,13 +226,12 @@ def main(argv=None) -> int:
     )
     args = p.parse_args(argv)
 
-    import torch
-
     from companion.app import load_forecasters
     from companion.config import load_config
+    from models.threads import set_threads
     from sim.ads.scenarios import lhs_design
 
-    torch.set_num_threads(1)
+    set_threads(1)
     cfg = load_config(args.config)
     fc, names = load_forecasters(cfg, args.test_forecaster)
     t0 = time.perf_counter()

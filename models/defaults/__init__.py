@@ -1,23 +1,23 @@
-"""Shipped default forecasters (package data): ``tft_cte.pt``, ``tft_he.pt`` and their
+"""Shipped default forecasters (package data): ``tft_cte.npz``, ``tft_he.npz`` and their
 evaluation reports ``*.eval.json``; load them with ``models.load_default(target)``.
 
 Both are TFTs (preset ``medium``, state 64) trained on ``companion dataset generate --seed 0``
 (1,996 scenarios) and evaluated on seed 1, one CPU thread:
 
-- ``tft_cte.pt``: h = 5, cm = 2 (10 s of context), past inputs the estimator's outputs plus
+- ``tft_cte.npz``: h = 5, cm = 2 (10 s of context), past inputs the estimator's outputs plus
   the fused state oriented toward the nearer edge (models.api.DERIVED_PAST_REAL)::
 
       companion train --model tft --target cte --data act_seed0.parquet --horizon 5 \\
           --context-multiplier 2 --preset medium --epochs 100 --lr 0.002 --patience 6 \\
           --max-val-windows 8000 --steps-per-epoch 200 --max-minutes 10 --y-noise-std 0.4 \\
           --threads 1 --past-real cte_est_m,he_est_deg,he_out_deg,cte_est_out_m,he_est_out_deg \\
-          --eval-data act_seed1.parquet --out tft_cte.pt
+          --eval-data act_seed1.parquet --out tft_cte.npz
 
   Why (docs/CLOSED_LOOP.md): the study's inputs (the estimator's signed outputs beside the
   unsigned |cte| - 5) do not tell the model which edge it is near, so it cannot see whether
   the aircraft is heading for it; the 3 s horizon left the HOLD too little time.
-- ``tft_he.pt``: the study's inputs, h = 3, cm = 3, ``--y-noise-std 0.6``, an 8-minute budget.
-- ``tft_ads.pt`` (``default:ads``): the lane-keeping car (the study's second case study), the
+- ``tft_he.npz``: the study's inputs, h = 3, cm = 3, ``--y-noise-std 0.6``, an 8-minute budget.
+- ``tft_ads.npz`` (``default:ads``): the lane-keeping car (the study's second case study), the
   study's ADS inputs (the steering-angle estimate and the metric; weather, intensity and start
   cte), h = 3, cm = 1, preset ``small``, trained on 300 LHS runs of the ADS world (seed 100)
   and evaluated on 300 others (seed 101)::
@@ -26,5 +26,5 @@ Both are TFTs (preset ``medium``, state 64) trained on ``companion dataset gener
       companion dataset generate --case ads --design lhs --runs 300 --seed 101 --out ads_lhs300_s101.parquet
       companion train --model tft --target cte --data ads_lhs300_s100.parquet --horizon 3 \
           --context-multiplier 1 --preset small --epochs 60 --lr 0.003 --patience 6 --threads 1 \
-          --eval-data ads_lhs300_s101.parquet --out tft_ads.pt
+          --eval-data ads_lhs300_s101.parquet --out tft_ads.npz
 """
