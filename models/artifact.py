@@ -45,7 +45,8 @@ FORMAT_VERSION = 2
 HEADER = "__companion__"
 WEIGHTS = "w/"
 DEFAULTS_DIR = Path(__file__).resolve().parent / "defaults"
-DEFAULT_FILES = {"cte": "tft_cte.npz", "he": "tft_he.npz"}
+# default:<name> -> the shipped file: the taxiing aircraft's cte and he, the lane-keeping car's.
+DEFAULT_FILES = {"cte": "tft_cte.npz", "he": "tft_he.npz", "ads": "tft_ads.npz"}
 SUFFIX = ".npz"
 
 
@@ -128,7 +129,9 @@ def resolve(path: str | Path) -> Path:
     if text.startswith("default:"):
         target = text.split(":", 1)[1]
         if target not in DEFAULT_FILES:
-            raise ArtifactError(f"model {text!r}: expected default:cte or default:he")
+            raise ArtifactError(
+                f"model {text!r}: expected one of {['default:' + k for k in DEFAULT_FILES]}"
+            )
         return DEFAULTS_DIR / DEFAULT_FILES[target]
     return Path(path)
 

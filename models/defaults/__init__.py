@@ -32,4 +32,15 @@ Then each (its weights unchanged)::
 
       companion calibrate --model tft_<r>_raw.npz --data act_seed2.parquet --out tft_<r>.npz
       companion evaluate --model tft_<r>.npz --data act_seed3.parquet --json > tft_<r>.eval.json
+
+- ``tft_ads.npz`` (``default:ads``): the lane-keeping car (the study's second case study), the
+  study's ADS inputs (the steering-angle estimate and the metric; weather, intensity and start
+  cte), h = 3, cm = 1, preset ``small``, trained on 300 LHS runs of the ADS world (seed 100)
+  and evaluated on 300 others (seed 101)::
+
+      companion dataset generate --case ads --design lhs --runs 300 --seed 100 --out ads_lhs300_s100.parquet
+      companion dataset generate --case ads --design lhs --runs 300 --seed 101 --out ads_lhs300_s101.parquet
+      companion train --model tft --target cte --data ads_lhs300_s100.parquet --horizon 3 \
+          --context-multiplier 1 --preset small --epochs 60 --lr 0.003 --patience 6 --threads 1 \
+          --eval-data ads_lhs300_s101.parquet --out tft_ads.npz
 """

@@ -205,5 +205,5 @@ def test_schema_mismatch_names_the_field(tmp_path):
 def test_missing_file_and_bad_default_name(tmp_path):
     with pytest.raises(ArtifactError, match="not found"):
         models.load(tmp_path / "nope.npz")
-    with pytest.raises(ArtifactError, match="default:cte or default:he"):
+    with pytest.raises(ArtifactError, match="expected one of .*default:cte.*default:ads"):
         models.load("default:speed")
