@@ -68,7 +68,7 @@ class LiveSummary:
     def line(self) -> str:
         """The one-line summary printed when the run ends."""
         acts = ", ".join(
-            f"{a.action.value.upper()} {'suppressed' if a.suppressed else a.result.name if a.result else 'pending'}"
+            f"{a.action.value.upper()} {'suppressed' if a.suppressed else a.result.name if a.result is not None else 'pending'}"
             for a in self.actions
         )
         bad = ", ".join(f"{k} {v}" for k, v in self.bad_input.items() if v) or "none"

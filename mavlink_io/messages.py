@@ -2,7 +2,9 @@
 
 The monitor's inputs are the SI samples of samples.py; these are the other messages: what the
 companion sends (HEARTBEAT, STATUSTEXT, COMMAND_LONG, REQUEST_DATA_STREAM), what it receives
-back (COMMAND_ACK), and what the autopilot emulator sends and parses. No pymavlink here:
+back (COMMAND_ACK), what the autopilot emulator sends and parses, and what a ground station or
+the SITL driver (sim/sitl_driver.py) sends and reads (RC_CHANNELS_OVERRIDE, PARAM_SET,
+PARAM_VALUE, SITL's SIMSTATE). No pymavlink here:
 mavlink_io/wire.py converts to and from bytes. Field names follow the MAVLink XML.
 """
 
@@ -148,6 +150,47 @@ class EkfStatusReport:
     terrain_alt_variance: float
 
 
+@dataclass(frozen=True, slots=True)
+class RcChannelsOverride:
+    """PWM in us per channel 1..8; 65535 leaves a channel alone, 0 releases it to the radio.
+    ArduPilot obeys it only from its ground station's system id (SYSID_MYGCS, 255)."""
+
+    target_system: int
+    target_component: int
+    channels: tuple[int, int, int, int, int, int, int, int] = (65535,) * 8
+
+
+@dataclass(frozen=True, slots=True)
+class ParamSet:
+    """Set one parameter (``name`` at most 16 bytes); ``param_type`` MAV_PARAM_TYPE (9 REAL32)."""
+
+    target_system: int
+    target_component: int
+    name: str
+    value: float
+    param_type: int = 9
+
+
+@dataclass(frozen=True, slots=True)
+class ParamValue:
+    name: str
+    value: float
+    param_type: int
+    param_count: int
+    param_index: int
+
+
+@dataclass(frozen=True, slots=True)
+class SimState:
+    """ArduPilot SITL's TRUE simulated state (not the EKF's): angles rad, lat/lng degE7."""
+
+    roll: float
+    pitch: float
+    yaw: float
+    lat: int
+    lng: int
+
+
 OutMessage = (
     Heartbeat
     | StatusText
@@ -162,4 +205,6 @@ OutMessage = (
     | GpsRawInt
     | SystemTimeMsg
     | EkfStatusReport
+    | RcChannelsOverride
+    | ParamSet
 )

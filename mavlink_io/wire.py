@@ -31,6 +31,8 @@ _TO_WIRE: dict[type, Any] = {
     m.GpsRawInt: mavlink.MAVLink_gps_raw_int_message,
     m.SystemTimeMsg: mavlink.MAVLink_system_time_message,
     m.EkfStatusReport: mavlink.MAVLink_ekf_status_report_message,
+    m.RcChannelsOverride: mavlink.MAVLink_rc_channels_override_message,
+    m.ParamSet: mavlink.MAVLink_param_set_message,
 }
 _FROM_WIRE: dict[int, type] = {
     mavlink.MAVLINK_MSG_ID_HEARTBEAT: m.Heartbeat,
@@ -43,6 +45,8 @@ _FROM_WIRE: dict[int, type] = {
     mavlink.MAVLINK_MSG_ID_ATTITUDE: m.AttitudeMsg,
     mavlink.MAVLINK_MSG_ID_VFR_HUD: m.VfrHud,
     mavlink.MAVLINK_MSG_ID_SYSTEM_TIME: m.SystemTimeMsg,
+    mavlink.MAVLINK_MSG_ID_PARAM_VALUE: m.ParamValue,
+    mavlink.MAVLINK_MSG_ID_SIMSTATE: m.SimState,
 }
 _RENAMED = {"mav_type": "type", "rate_hz": "req_message_rate", "stream_id": "req_stream_id"}
 _RENAMED.update({"start": "start_stop"})
@@ -75,6 +79,11 @@ def to_pymavlink(msg: m.OutMessage):
         return cls(
             msg.command, msg.result, msg.progress, 0, msg.target_system, msg.target_component
         )
+    if isinstance(msg, m.RcChannelsOverride):
+        return cls(msg.target_system, msg.target_component, *msg.channels)
+    if isinstance(msg, m.ParamSet):
+        name = _bytes_name(msg.name)
+        return cls(msg.target_system, msg.target_component, name, msg.value, msg.param_type)
     return cls(**dataclasses.asdict(msg))
 
 
@@ -91,6 +100,15 @@ def _from_pymavlink(py) -> m.OutMessage | None:
     if cls is m.NamedValueFloat:
         name = py.name.decode() if isinstance(py.name, bytes) else py.name
         return m.NamedValueFloat(py.time_boot_ms, name.split("\x00", 1)[0], py.value)
+    if cls is m.ParamValue:
+        name = py.param_id.decode() if isinstance(py.param_id, bytes) else py.param_id
+        return m.ParamValue(
+            name.split("\x00", 1)[0],
+            float(py.param_value),
+            py.param_type,
+            py.param_count,
+            py.param_index,
+        )
     kwargs = {f.name: getattr(py, _RENAMED.get(f.name, f.name)) for f in dataclasses.fields(cls)}
     return cls(**kwargs)
 

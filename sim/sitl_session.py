@@ -1,0 +1,337 @@
+"""One SITL instance, its ground station, and the companion run against it, run after run.
+
+    with SitlSession("rover", instance=3, speedup=10) as s:       # SITL up, EKF using GPS
+        r = s.run(scenario, seed, monitor=True)                   # one taxi run (RunResult)
+        r.outcome.first_cte_violation_s, r.summary["actions"], r.gcs_texts ...
+
+``run`` places the run's runway where the vehicle stands (sim/sitl_driver.py
+``runway_for_start``: one instance serves many runs, no 40 s EKF start-up each), writes the
+monitor config for it, starts the companion exactly as a user would (``companion --conn
+udp:PORT --config run.yaml --time-scale S``, a subprocess), waits until the ground station hears
+the companion's HEARTBEAT through ArduPilot's routing, drives the run (the learned component:
+sim/sitl_driver.py), stops the companion (SIGTERM: it writes its summary) and returns what the
+vehicle did, what the companion decided and what the ground station saw.
+
+Reusable pieces: :func:`prepare_vehicle` (rates on serial0, wait for the EKF, disarmed at rest),
+:func:`write_monitor_config`, :func:`companion_command`, :class:`Companion`.
+"""
+
+from __future__ import annotations
+
+import json
+import math
+import os
+import shutil
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from companion.geometry import Runway
+from companion.scenario import Scenario
+from sim.errors import SimError
+from sim.sitl import SitlConfig, SitlProcess
+from sim.sitl_gcs import MSG_SIMSTATE, GroundStation, SitlTimeout
+from sim.sitl_sticks import STICKS
+
+# What the driver reads on serial0, Hz of simulated time: SIMSTATE on the world's 50 ms grid;
+# the EKF's velocity (speed) and attitude (clock, EKF yaw) at the same rate.
+GCS_RATES_HZ = {MSG_SIMSTATE: 20.0, 33: 20.0, 30: 20.0, 74: 4.0}
+RUN_UP_M = {"rover": 12.0, "plane": 14.0}  # straight run-up from rest to 5 m/s (measured)
+PROFILE = {"rover": ("ardupilot-rover", "hold"), "plane": ("ardupilot-plane", "manual")}
+EKF_READY = "is using GPS"
+
+
+def free_udp_port() -> int:
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def prepare_vehicle(gcs: GroundStation, vehicle: str, ekf_sim_s: float = 150.0) -> None:
+    """Ask serial0 for the driver's streams and wait until the EKF uses GPS and a true pose
+    is known (raises SitlTimeout otherwise)."""
+    gcs.wait_until(lambda: gcs.vehicle_system is not None, wall_s=60, what="vehicle HEARTBEAT")
+    gcs.set_rates(GCS_RATES_HZ)
+    gcs.wait_text(EKF_READY, sim_s=ekf_sim_s, wall_s=max(60.0, ekf_sim_s))
+    gcs.wait_until(lambda: gcs.pose is not None, sim_s=5, what="SIMSTATE")
+
+
+def write_monitor_config(
+    path: str | Path,
+    runway: Runway,
+    vehicle: str,
+    scenario: Scenario | None,
+    action: str | None = None,
+    speedup: float = 1.0,
+    extra: dict | None = None,
+) -> Path:
+    """The companion's config for one run: the shipped defaults, the run's runway, the
+    vehicle's profile and action, the scenario's period of day (SITL's UTC is the wall clock),
+    and staleness timeouts of 2.5 s when the simulation runs faster than real time (the jitter
+    of a sped-up link; 1 s at speed-up 1). ``extra`` overrides sections (e.g. policy)."""
+    import yaml
+
+    from companion.config import default_config, to_dict
+
+    d = to_dict(default_config())
+    d["runway"] = {
+        "name": runway.name,
+        "threshold": {"lat_deg": runway.threshold_lat_deg, "lon_deg": runway.threshold_lon_deg},
+        "heading_deg": math.degrees(runway.heading_rad),
+        "length_m": runway.length_m,
+        "width_m": runway.width_m,
+        "elevation_m": runway.elevation_m,
+    }
+    profile, default_action = PROFILE[vehicle]
+    d["action"] = {"profile": profile, "action": action or default_action}
+    if scenario is not None:
+        d["scenario"]["period"] = scenario.period.name.lower()
+    if speedup > 1.0:
+        d["health"]["telemetry_timeout_s"] = 2.5
+    for section, values in (extra or {}).items():
+        if isinstance(values, dict) and isinstance(d.get(section), dict):
+            d[section].update(values)
+        else:
+            d[section] = values
+    p = Path(path)
+    p.write_text(yaml.safe_dump(d, sort_keys=False))
+    return p
+
+
+def companion_command(
+    port: int, config: Path, speedup: float, out: Path, no_action: bool = False, args=()
+) -> list[str]:
+    """The companion as a user starts it (the console script beside this Python)."""
+    exe = Path(sys.executable).with_name("companion")
+    head = [str(exe)] if exe.exists() else [sys.executable, "-m", "companion.cli"]
+    cmd = [*head, "--conn", f"udp:{port}", "--config", str(config)]
+    cmd += ["--time-scale", f"{speedup:g}", "--log", str(out / "cycles.jsonl")]
+    cmd += ["--summary-json", str(out / "summary.json"), "--quiet", *args]
+    if no_action:
+        cmd.append("--no-action")
+    return cmd
+
+
+class Companion:
+    """The companion subprocess: started, its output kept, stopped with SIGTERM."""
+
+    def __init__(self, cmd: list[str], out: Path) -> None:
+        env = {**os.environ, "MAVLINK20": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
+        self.out = out
+        self.lines: list[str] = []
+        self.proc = subprocess.Popen(
+            cmd, stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True, env=env
+        )
+        self._reader = threading.Thread(target=self._read, daemon=True)
+        self._reader.start()
+
+    def _read(self) -> None:
+        for line in self.proc.stdout:
+            self.lines.append(line)
+
+    def alive(self) -> bool:
+        return self.proc.poll() is None
+
+    def stop(self, timeout_s: float = 20.0) -> dict:
+        """SIGTERM, wait, and return its summary JSON ({} if it wrote none)."""
+        if self.proc.poll() is None:
+            self.proc.send_signal(signal.SIGTERM)
+            try:
+                self.proc.wait(timeout_s)
+            except subprocess.TimeoutExpired:
+                self.proc.kill()
+                self.proc.wait()
+        self._reader.join(5)
+        p = self.out / "summary.json"
+        return json.loads(p.read_text()) if p.exists() else {}
+
+    def text(self) -> str:
+        return "".join(self.lines)
+
+
+@dataclass
+class RunResult:
+    """One run: what the vehicle did (``outcome``), what the companion decided (``summary``,
+    its JSON; ``cycles`` the cycle log path), what the ground station heard during the run."""
+
+    outcome: object  # sim.sitl_driver.RunOutcome
+    summary: dict
+    monitor: bool
+    config: Path
+    cycles: Path | None
+    companion_output: str
+    gcs_texts: list = field(default_factory=list)  # Text from the companion (component 191..194)
+    companion_heartbeat: tuple[int, int] | None = None  # (type, autopilot) heard on serial0
+    companion_component: int | None = None
+    t0_sim: float | None = None  # simulated time of the run's start (world t = 0)
+    workdir: Path | None = None
+
+
+class SitlSession:
+    """One SITL instance and its ground station, reused by consecutive runs (module doc)."""
+
+    def __init__(
+        self,
+        vehicle: str,
+        instance: int | None = None,
+        speedup: float = 10.0,
+        port: int | None = None,
+        workdir: str | Path | None = None,
+        keep: bool = False,
+    ) -> None:
+        if vehicle not in STICKS:
+            raise SimError(f"vehicle {vehicle!r}: expected one of {sorted(STICKS)}")
+        self.vehicle = vehicle
+        self.speedup = speedup
+        self.port = port or free_udp_port()
+        self.root = Path(workdir) if workdir else Path(tempfile.mkdtemp(prefix="sitl-session-"))
+        self.root.mkdir(parents=True, exist_ok=True)
+        self._own_root = workdir is None and not keep
+        self._lease = None
+        if instance is None:  # a free instance number, held until close()
+            from sim.sitl import InstanceLease
+
+            self._lease = InstanceLease()
+            instance = self._lease.instance
+        self.instance = instance
+        self.sitl = SitlProcess(
+            SitlConfig(vehicle, instance, speedup, self.port), workdir=self._dir("sitl")
+        )
+        self.gcs: GroundStation | None = None
+        self.runs = 0
+
+    def _dir(self, name: str) -> Path:
+        p = self.root / name
+        p.mkdir(parents=True, exist_ok=True)
+        return p
+
+    def start(self) -> SitlSession:
+        self.sitl.start()
+        try:
+            self.gcs = GroundStation(self.sitl.gcs_conn)
+            prepare_vehicle(self.gcs, self.vehicle)
+        except (SimError, SitlTimeout) as exc:
+            out = self.sitl.output()[-1500:]
+            self.close()
+            raise SimError(f"SITL {self.vehicle} did not come up: {exc}\n{out}") from exc
+        return self
+
+    def close(self) -> None:
+        if self.gcs is not None:
+            self.gcs.close()
+            self.gcs = None
+        self.sitl.stop()
+        if self._lease is not None:
+            self._lease.release()
+            self._lease = None
+        if self._own_root:
+            shutil.rmtree(self.root, ignore_errors=True)
+
+    def __enter__(self) -> SitlSession:
+        return self.start()
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    # -- one run ------------------------------------------------------------------------------
+    def run(
+        self,
+        scenario: Scenario,
+        seed: int,
+        monitor: bool = True,
+        action_enabled: bool = True,
+        action: str | None = None,
+        config_extra: dict | None = None,
+        companion_args: tuple[str, ...] = (),
+        max_s: float = 400.0,
+        record_trace: bool = False,
+        record_tlog: bool = False,
+        before_run=None,
+    ) -> RunResult:
+        """Drive one taxi run of ``scenario``/``seed``; with ``monitor`` the companion watches
+        it (``action_enabled`` False: ``--no-action``, warnings only)."""
+        from sim.sitl_driver import TaxiRun, drive, runway_for_start, start_driving
+
+        g = self.gcs
+        assert g is not None, "session not started"
+        self.runs += 1
+        out = self._dir(f"run{self.runs:03d}")
+        self._settle()
+        pose = g.pose
+        runway = runway_for_start(
+            (pose.lat_deg, pose.lon_deg), pose.yaw_rad, scenario, RUN_UP_M[self.vehicle]
+        )
+        cfg = write_monitor_config(
+            out / "run.yaml", runway, self.vehicle, scenario, action, self.speedup, config_extra
+        )
+        comp = None
+        n_texts = len(g.texts)
+        hb_before = len(g.heartbeat_log)
+        if monitor:
+            args = (
+                (*companion_args, "--record", str(out / "run.tlog"))
+                if record_tlog
+                else companion_args
+            )
+            cmd = companion_command(self.port, cfg, self.speedup, out, not action_enabled, args)
+            comp = Companion(cmd, out)
+            try:
+                g.wait_until(
+                    lambda: self._companion_key(hb_before) is not None or not comp.alive(),
+                    wall_s=120,
+                    what="companion HEARTBEAT on serial0",
+                )
+            except SitlTimeout:
+                comp.stop()
+                raise
+            if not comp.alive():
+                raise SimError(f"companion exited at start:\n{comp.text()[-2000:]}")
+            if before_run is not None:
+                before_run(self, comp)
+        run = TaxiRun(
+            g, STICKS[self.vehicle], scenario, seed, runway, max_s=max_s, record_trace=record_trace
+        )
+        try:
+            start_driving(g, self.vehicle)
+            outcome = drive(g, run, wall_s=max(600.0, 3 * max_s / self.speedup + 120))
+        finally:
+            summary = comp.stop() if comp is not None else {}
+        key = self._companion_key(hb_before)
+        texts = [t for t in g.texts[n_texts:] if 191 <= t.src_component <= 194]
+        return RunResult(
+            outcome,
+            summary,
+            monitor,
+            cfg,
+            out / "cycles.jsonl" if monitor else None,
+            comp.text() if comp is not None else "",
+            texts,
+            g.heartbeats.get(key) if key else None,
+            key[1] if key else None,
+            run.t0_sim,
+            out,
+        )
+
+    def _companion_key(self, since: int) -> tuple[int, int] | None:
+        """(system, component) of the first companion HEARTBEAT (type 18, component 191..194)
+        logged after entry ``since`` of the ground station's heartbeat log."""
+        for _t, sysid, comp, typ, _ap in self.gcs.heartbeat_log[since:]:
+            if typ == 18 and 191 <= comp <= 194:
+                return (sysid, comp)
+        return None
+
+    def _settle(self) -> None:
+        """Before a run: at rest with the sticks centred (the last run may still roll)."""
+        g = self.gcs
+        s = STICKS[self.vehicle]
+        g.rc_override(s.channels(0.0, 0.0))
+        if s.hold_mode is not None and g.mode != s.hold_mode:
+            g.set_mode(s.hold_mode)
+        g.wait_until(
+            lambda: g.pose is not None and g.pose.speed_mps < 0.05, sim_s=60, what="at rest"
+        )
