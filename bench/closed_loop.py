@@ -175,7 +175,8 @@ def evaluate(
             on = run_closed_loop(seed, cfg, forecasters, True, scenario=scen[i])
         elif off.outcomes and action != "warn":
             t_a = off.outcomes[0].t_ns / 1e9
-            on = _WorldOnly(*world_outcome(seed, scen[i], action, t_a)[:2])
+            prof = cfg.action.profile.value
+            on = _WorldOnly(*world_outcome(seed, scen[i], action, t_a, profile=prof)[:2])
         rows.append((seed, off, on))
     out: dict = {}
     for req in (Requirement.CTE, Requirement.HE):

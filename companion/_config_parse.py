@@ -13,6 +13,7 @@ from typing import Any
 
 from companion.config import (
     DEFAULT_ACTION,
+    STOP_MODELS,
     ActionConfig,
     AutopilotProfile,
     ControlConfig,
@@ -25,6 +26,7 @@ from companion.config import (
     RequirementConfig,
     ScenarioConfig,
     StopAction,
+    StoppingConfig,
     TrackerConfig,
     allowed_actions,
 )
@@ -285,6 +287,31 @@ def _policy(ps: _Section, base: PolicyConfig | None) -> PolicyConfig:
     return policy
 
 
+def _stopping(s: _Section) -> StoppingConfig:
+    d = StoppingConfig()
+    model = s.string("model", d.model)
+    if model not in STOP_MODELS:
+        raise ConfigError(f"{s._k('model')}: expected one of {list(STOP_MODELS)}, found {model!r}")
+    opt = {}
+    for name, lo_open in (("dead_time_s", False), ("tau_s", False), ("decel_mps2", True)):
+        opt[name] = None if s.raw(name, None) is None else s.number(name, lo=0.0, lo_open=lo_open)
+    if model == "brake" and opt["decel_mps2"] is None:
+        raise ConfigError(
+            f"{s._k('decel_mps2')}: expected a number > 0 for model brake, found null"
+        )
+    out = StoppingConfig(
+        model,
+        opt["dead_time_s"],
+        opt["tau_s"],
+        opt["decel_mps2"],
+        s.number("latency_s", d.latency_s, lo=0.0),
+        s.boolean("learn", d.learn),
+        s.number("prior_stops", d.prior_stops, lo=0.0, lo_open=True),
+    )
+    s.finish()
+    return out
+
+
 def parse_monitor(data: Any, path: Path) -> MonitorConfig:
     base = path.parent
     top = _Section(data, "")
@@ -372,6 +399,8 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
             f"found {tracker.stop_speed_mps}"
         )
 
+    stopping = _stopping(top.section("stopping"))
+
     sc = top.section("scenario")
     cloud = sc.enum("cloud", CloudCover, "none")
     period = None if sc.raw("period", "auto") == "auto" else sc.enum("period", PeriodOfDay)
@@ -407,5 +436,6 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
         tracker=tracker,
         scenario=ScenarioConfig(cloud, period, fallback),
         mavlink=MavlinkConfig(comp, key, est),
+        stopping=stopping,
         source=str(path),
     )

@@ -100,6 +100,45 @@ class ActionConfig:
 
 
 @dataclass(frozen=True)
+class StoppingConfig:
+    """How the vehicle stops after the action: the model the intervention rule compares the
+    forecast's breach time with (companion/stopping.py). ``model``: ``measured`` (the profile
+    and action's model measured in ArduPilot SITL), ``coast``/``brake``/``pilot`` (the numbers
+    below; None = the measured ones), or ``constant`` (the old rule: the breach within
+    ``policy.intervene_within_s``)."""
+
+    model: str = "measured"
+    dead_time_s: float | None = None
+    tau_s: float | None = None
+    decel_mps2: float | None = None
+    latency_s: float = 0.1
+    learn: bool = True  # refine the model from the stops the monitor observes
+    prior_stops: float = 3.0  # weight of the configured model against observed stops
+
+    def stop_model(self, profile: AutopilotProfile, action: StopAction):
+        """The companion.stopping.StopModel these settings describe (None: ``constant``)."""
+        from dataclasses import replace
+
+        from companion.stopping import StopKind, StopModel, measured_model
+
+        if self.model == "constant":
+            return None
+        base = measured_model(profile.value, action.value) or StopModel()
+        if self.model != "measured":
+            base = replace(base, kind=StopKind(self.model))
+        kw = {"latency_s": self.latency_s}
+        for key, name in (("dead_s", "dead_time_s"), ("tau_s", "tau_s")):
+            if getattr(self, name) is not None:
+                kw[key] = getattr(self, name)
+        if self.decel_mps2 is not None:
+            kw["decel_mps2"] = self.decel_mps2
+        return replace(base, **kw)
+
+
+STOP_MODELS = ("measured", "coast", "brake", "pilot", "constant")
+
+
+@dataclass(frozen=True)
 class ControlConfig:
     mode: ControlMode = ControlMode.ON_ESTIMATOR
     rate_hz: float = 10.0  # used in fixed-rate mode
@@ -175,6 +214,7 @@ class MonitorConfig:
     tracker: TrackerConfig = TrackerConfig()
     scenario: ScenarioConfig = ScenarioConfig()
     mavlink: MavlinkConfig = field(default_factory=MavlinkConfig)
+    stopping: StoppingConfig = StoppingConfig()
     source: str = "<default>"  # where it was loaded from (for messages)
 
     def requirement(self, r: Requirement) -> RequirementConfig:
@@ -285,6 +325,7 @@ def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
         "health": _plain(cfg.health),
         "fusion": _plain(cfg.fusion),
         "tracker": _plain(cfg.tracker),
+        "stopping": _plain(cfg.stopping),
         "scenario": {
             "cloud": cfg.scenario.cloud.name.lower(),
             "period": "auto" if cfg.scenario.period is None else cfg.scenario.period.name.lower(),

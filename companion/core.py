@@ -46,6 +46,7 @@ from companion.fusion import Fusion, HeadingSource
 from companion.health import HealthInputs, HealthMonitor
 from companion.scenario import CloudCover
 from companion.slots import RequirementSlot
+from companion.stopping import StopKind, Stopping, StopWatcher
 from companion.tracker import EpisodeTracker, TrackerEvent
 from companion.windows import History
 from mavlink_io.samples import (
@@ -126,6 +127,17 @@ class MonitorCore:
         self.last_vehicle = None  # latest VehicleState / GpsStatus / EkfStatus, for the driver
         self.last_gps = None
         self.last_ekf = None
+        # How the vehicle stops after the action (companion/stopping.py); None: the old rule.
+        model = config.stopping.stop_model(config.action.profile, config.action.action)
+        self.stopping = None
+        self.stop_watcher = self._stop_mode = None
+        self.stops: list = []  # StopObservation of every stop watched
+        if model is not None and config.action.acts:
+            period = 1.0 / config.control.rate_hz if self._fixed else 1.0
+            c = config.stopping
+            self.stopping = Stopping(model, period, c.learn, c.prior_stops)
+            self.stop_watcher = StopWatcher(lateral=model.kind is StopKind.PILOT)
+            self._stop_mode = _stop_mode(config)
 
     # -- inputs -----------------------------------------------------------------------------------
     def feed(self, sample: Sample) -> CycleResult | None:
@@ -143,6 +155,7 @@ class MonitorCore:
             return handler(sample)
         name = type(sample).__name__
         if name == "VehicleState":
+            self._on_vehicle(sample)
             self.last_vehicle = sample
         elif name == "GpsStatus":
             self.last_gps = sample
@@ -180,6 +193,29 @@ class MonitorCore:
     def set_cloud_cover(self, cloud: CloudCover) -> None:
         """Runtime override of the cloud-cover covariate; applies from the next taxi run."""
         self.tracker.set_cloud_cover(cloud)
+
+    def _on_vehicle(self, s) -> None:
+        """The action taking effect (the stop mode, or disarmed) starts watching the stop."""
+        w, prev = self.stop_watcher, self.last_vehicle
+        if w is None or w.watching or prev is None or not self.tracker.active:
+            return
+        mode, armed = self._stop_mode
+        began = (armed is False and prev.armed and not s.armed) or (
+            mode is not None and s.custom_mode == mode and prev.custom_mode != mode
+        )
+        if began:
+            st = self.fusion.state_at(s.t_ns)
+            if st.valid:
+                w.begin(s.t_ns, st.speed_mps, st.cte_m, st.cte_rate_mps)
+
+    def _watch_stop(self, t: int, state: FusedState) -> None:
+        w = self.stop_watcher
+        if w is None or not w.watching or not state.valid:
+            return
+        obs = w.update(t, state.speed_mps, state.cte_m, state.cte_rate_mps)
+        if obs is not None:
+            self.stops.append(obs)
+            self.stopping.observe(obs.equivalent_time_s)
 
     def _on_position(self, s: PositionFix) -> None:
         self.fusion.on_position(s.t_ns, s.lat_deg, s.lon_deg, s.vn_mps, s.ve_mps, s.heading_rad)
@@ -250,6 +286,10 @@ class MonitorCore:
                 state.cte_m,
                 he_deg,
             )
+        self._watch_stop(t, state)
+        needed = None
+        if self.stopping is not None and state.valid:
+            needed = self.stopping.needed_s(state.speed_mps)
         metrics = []
         forecasts = []
         decisions: list[RequirementDecision] = []
@@ -273,7 +313,7 @@ class MonitorCore:
                 fc, reason = slot.run(self.history, t, self._clock_ns)
             if fc is not None:
                 forecasts.append(fc)
-            decision, a, acts = slot.policy.step(t, fc, metric, reason)
+            decision, a, acts = slot.policy.step(t, fc, metric, reason, needed)
             decisions.append(decision)
             alerts.extend(a)
             actions.extend(acts)
@@ -288,6 +328,7 @@ class MonitorCore:
             tuple(actions),
             report,
             state,
+            needed,
         )
 
     def _health(self, t: int, state: FusedState | None = None):
@@ -345,6 +386,7 @@ class MonitorCore:
         actions,
         report: HealthReport,
         state=None,
+        stop_needed_s: float | None = None,
     ) -> CycleResult:
         self._cycle += 1
         return CycleResult(
@@ -360,4 +402,17 @@ class MonitorCore:
             actions=actions,
             health=report,
             episode=self.tracker.info,
+            stop_needed_s=stop_needed_s,
         )
+
+
+def _stop_mode(config: MonitorConfig) -> tuple[int | None, bool | None]:
+    """(custom mode, armed) that show the configured action on the vehicle's HEARTBEAT:
+    (HOLD's number, None) for a mode, (None, False) for a disarm."""
+    from mavlink_io.profiles import StopAction, profile_info
+
+    a = config.action.action
+    if a is StopAction.DISARM:
+        return None, False
+    info = profile_info(config.action.profile)
+    return info.mode("HOLD" if a is StopAction.HOLD else "MANUAL"), None

@@ -257,6 +257,9 @@ class CycleResult:
     health: HealthReport
     episode: EpisodeInfo
     extra: tuple[tuple[str, float], ...] = field(default=())
+    # How soon before a predicted breach the action must come, from the vehicle's stopping
+    # model and speed (companion/stopping.py); None: the constant rule (intervene_within_s).
+    stop_needed_s: float | None = None
 
     def forecast(self, requirement: Requirement) -> Forecast | None:
         for f in self.forecasts:
@@ -387,4 +390,6 @@ def _cycle_to_json(r: CycleResult, include_timing: bool) -> dict:
         out["forecasts"][fc.requirement.value] = d
     if r.extra:
         out["extra"] = {k: _num(v) for k, v in r.extra}
+    if r.stop_needed_s is not None:
+        out["stop_needed_s"] = _num(r.stop_needed_s)
     return out

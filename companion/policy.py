@@ -12,8 +12,12 @@ Forecast says so). Then, per requirement:
   warning (the action is not re-requested every cycle);
 - the intervention is stricter than the warning: with ``intervene_quantile`` > 0, a
   "persists"/"imminent" escalation also needs that lower quantile (e.g. the median) to predict
-  the breach over the horizon (within ``intervene_within_s`` when > 0), for ``intervene_cycles`` consecutive warned cycles (the q=0.995
-  warning stays early and sensitive; the action waits for agreement); with
+  the breach soon enough for the vehicle's stop: its interpolated breach time within the time
+  the vehicle needs (``stop_needed_s``, companion/stopping.py: latency + the stop's equivalent
+  time at the current speed + one control period), or, without a stopping model, within
+  ``intervene_within_s`` when > 0 (the old constant rule), for ``intervene_cycles``
+  consecutive warned cycles (the q=0.995 warning stays early and sensitive; the action waits
+  for agreement); with
   ``intervene_margin`` > 0 also the current |metric| within that margin of the threshold
   (requirement units). An actual violation escalates regardless;
 - hysteresis: INFO "clear" only after ``hysteresis_cycles`` consecutive non-predicted cycles;
@@ -41,6 +45,7 @@ from companion.decisions import (
     RequirementDecision,
     Severity,
 )
+from companion.stopping import breach_time_s
 
 
 def _q_label(q: float) -> str:
@@ -75,11 +80,21 @@ class RequirementPolicy:
         self.last_warning_ns: int | None = None
         self.suppressed = 0  # warnings swallowed by the cooldown
         self._announced = False  # the current WARNING/CRITICAL was sent to the operator
+        self._needed_s: float | None = None  # this cycle's stop_needed_s
+        self._y0 = 0.0  # this cycle's metric (the start of the interpolated breach path)
 
     def step(
-        self, t_ns: int, forecast: Forecast | None, metric: Metric, reason: NoForecastReason | None
+        self,
+        t_ns: int,
+        forecast: Forecast | None,
+        metric: Metric,
+        reason: NoForecastReason | None,
+        stop_needed_s: float | None = None,
     ) -> tuple[RequirementDecision, tuple[Alert, ...], tuple[ActionRequest, ...]]:
-        """One cycle. ``forecast`` None: no forecast this cycle, for ``reason``."""
+        """One cycle. ``forecast`` None: no forecast this cycle, for ``reason``.
+        ``stop_needed_s``: how soon before the breach the action must come (None: the
+        constant ``intervene_within_s`` rule)."""
+        self._needed_s, self._y0 = stop_needed_s, metric.y
         alerts: tuple[Alert, ...] = ()
         actions: tuple[ActionRequest, ...] = ()
         if forecast is None:
@@ -134,6 +149,9 @@ class RequirementPolicy:
                 hit = np.flatnonzero(f.quantiles[:, i] >= 0.0)
                 if hit.size == 0:
                     return False
+                if self._needed_s is not None:  # the vehicle's stop decides
+                    t_b = breach_time_s(f.quantiles[:, i], f.dt_s, self._y0)
+                    return t_b is not None and t_b <= self._needed_s + 1e-9
                 within = self.cfg.intervene_within_s
                 return within <= 0.0 or (hit[0] + 1) * f.dt_s <= within + 1e-9
         return f.predicted_violation  # level not produced (refused at start-up by check_spec)

@@ -33,13 +33,28 @@ policy:
   intervene_quantile: 0.95    # stricter rule for the action: this quantile must also predict
                               # the breach ("persists"/"imminent"); 0 = off
   intervene_cycles: 1         # ... for this many consecutive cycles
-  intervene_within_s: 2.0     # ... with its breach within this time (s); 0 = anywhere in the horizon
+  intervene_within_s: 2.0     # stopping.model constant only: its breach within this time (s);
+                              # 0 = anywhere in the horizon
   intervene_margin: 0.0       # ... and |metric| >= threshold - margin (m / deg); 0 = off
 
 action:
   profile: ardupilot-plane    # ardupilot-rover | ardupilot-plane | px4
   action: manual              # rover/px4: hold | disarm | warn; plane: manual | disarm | warn
                               # (warn = warn-only: alerts, no command)
+
+# How the vehicle stops after the action (companion/stopping.py): the intervention quantile's
+# breach (interpolated) must come no sooner than latency + the stop's equivalent time (travel
+# / speed) + one control period. Measured in ArduPilot SITL (bench/sitl_calibrate.py,
+# docs/SITL.md): rover HOLD coasts, tau 1.9 s (~10 m from 5 m/s): needs 3.2 s.
+stopping:
+  model: measured             # measured (the profile+action's SITL model) | coast | brake |
+                              # pilot | constant (the old rule: policy.intervene_within_s)
+  dead_time_s: null           # coast/brake: from the mode switch to the decay; pilot: reaction (s)
+  tau_s: null                 # coast: speed time constant; pilot: recovery equivalent time (s)
+  decel_mps2: null            # brake: constant deceleration (required for brake)
+  latency_s: 0.1              # command to autopilot (s)
+  learn: true                 # refine tau from the stops the monitor observes
+  prior_stops: 3.0            # weight of the configured model against the observed stops
 
 control:
   mode: on-estimator          # on-estimator | fixed-rate

@@ -6,7 +6,8 @@ The same path as live, minus the network: the world (``sim.world.TaxiWorld``, ve
 (``sim.emulator_telemetry.TelemetryBuilder``, same rates) -> MAVLink 2 bytes (``mavlink_io``
 Encoder) -> ``mavlink_io.decode.Decoder`` -> ``MonitorCore`` -> ``ActionDispatcher`` with a
 ``RecordingTransport`` whose callback plays the autopilot with the emulator's command semantics
-(sim/emulator.py ``_command``): Rover HOLD and disarm brake to a stop; Plane MANUAL hands over
+(sim/emulator.py ``_command``): Rover HOLD and disarm coast to a stop as ArduPilot's vehicles do
+(sim/stops.py); Plane MANUAL hands over
 to a simulated pilot who steers on the TRUE position after ``pilot_reaction_s``; AUTO resumes.
 COMMAND_ACKs come back one world step (50 ms) later. Time is the world's clock in int ns.
 """
@@ -22,6 +23,7 @@ from companion.config import MonitorConfig
 from companion.decisions import CycleResult, Requirement
 from companion.scenario import Scenario
 from models.api import Forecaster
+from sim.stops import REFUSES_DISARM_ABOVE_MPS, coast_for
 
 _CUSTOM_MODE_FLAG, _ARMED_FLAG = 1, 128
 _MAV_STATE_ACTIVE, _MAV_STATE_STANDBY = 4, 3
@@ -109,7 +111,7 @@ class _SimAutopilot:
         self.applied_s: float | None = None
 
     def __call__(self, cmd, t_ns: int):
-        from mavlink_io.commands import MavCmd, MavResult
+        from mavlink_io.commands import ARM_FORCE_MAGIC, MavCmd, MavResult
         from mavlink_io.messages import CommandAck
 
         w, t = self.world, t_ns / 1e9
@@ -121,17 +123,22 @@ class _SimAutopilot:
             if result is MavResult.ACCEPTED and mode != self.custom_mode:
                 self.custom_mode = mode
                 if name == "HOLD":
-                    w.brake[0] = True
+                    w.begin_stop(0, coast_for(self.info.profile.value, "hold"))
                 elif name == "MANUAL":
                     self.pilot_at = t + self.reaction_s
                 elif name == "AUTO":
                     w.brake[0] = w.pilot[0] = False
         elif cmd.command == MavCmd.COMPONENT_ARM_DISARM:
             arm = cmd.params[0] >= 0.5
-            if not arm and self.armed:
-                w.brake[0] = True
-            self.armed = arm
-            result = MavResult.ACCEPTED
+            limit = REFUSES_DISARM_ABOVE_MPS.get(self.info.profile.value)
+            forced = cmd.params[1] == ARM_FORCE_MAGIC
+            if not arm and not forced and limit is not None and float(w.speed_mps[0]) > limit:
+                result = MavResult.FAILED  # ArduPlane thinks it is flying (sim/stops.py)
+            else:
+                if not arm and self.armed:
+                    w.begin_stop(0, coast_for(self.info.profile.value, "disarm"))
+                self.armed = arm
+                result = MavResult.ACCEPTED
         if result is MavResult.ACCEPTED and self.applied_s is None:
             self.applied_s = t
         return CommandAck(int(cmd.command), int(result), 1, 191)
@@ -287,11 +294,13 @@ def world_outcome(
     pilot_reaction_s: float = 1.0,
     linger_s: float = 3.0,
     max_s: float = 400.0,
+    profile: str = "ardupilot-rover",
 ) -> tuple[float | None, float | None, float, float]:
     """The world alone with the autopilot's reaction to one accepted command at ``action_t_s``
     (simulated s, a control-cycle time), stepped exactly as :func:`run_closed_loop` steps it:
-    ``action`` "hold"/"disarm" brakes from the next step, "manual" hands over to the pilot
-    ``pilot_reaction_s`` later; None: no action. Returns (first cte violation s, first he
+    ``action`` "hold"/"disarm" coasts to a stop from the next step as ``profile``'s vehicle
+    does (sim/stops.py), "manual" hands over to the pilot ``pilot_reaction_s`` later; None: no
+    action. Returns (first cte violation s, first he
     violation s, max |cte| m, duration s). Lets a policy sweep evaluate many alarm timings
     without re-running the monitor."""
     from sim.world import TaxiWorld
@@ -322,7 +331,7 @@ def world_outcome(
         if not acted and int(round(t * 1e9)) >= int(round(action_t_s * 1e9)):
             acted = True
             if action in ("hold", "disarm"):
-                world.brake[0] = True
+                world.begin_stop(0, coast_for(profile, action))
             elif action == "manual":
                 pilot_at = t + pilot_reaction_s
     return fc_v, fh_v, max_c, world.t_s

@@ -44,7 +44,6 @@ class ControllerParams:
     accel_idle_mps2: float = -0.20
     accel_low_mps2: float = 0.15
     accel_high_mps2: float = 0.50
-    brake_mps2: float = 2.0
 
 
 def steering_command_rad(

@@ -8,9 +8,10 @@ As the autopilot (system 1, component 1) it sends HEARTBEAT (type and custom_mod
 armed flag) at 1 Hz, GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, GPS_RAW_INT, SYSTEM_TIME and
 EKF_STATUS_REPORT at 2-10 Hz (changed by SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM), and the
 estimator's outputs as NAMED_VALUE_FLOAT at the control rate. It answers COMMAND_LONG with
-COMMAND_ACK: DO_SET_MODE (Rover HOLD brakes to a stop; MANUAL hands over to a simulated pilot
+COMMAND_ACK: DO_SET_MODE (Rover HOLD coasts to a stop as ArduRover does, sim/stops.py; MANUAL
+hands over to a simulated pilot
 who, after a reaction time, steers back on the TRUE position; AUTO resumes), arm/disarm (disarm:
-throttle cut and braking). STATUSTEXT it receives is reassembled, kept with its simulated time
+throttle cut, the vehicle coasts to a stop). STATUSTEXT it receives is reassembled, kept with its simulated time
 (``received_texts``) and forwarded, with every other received packet, to the other links.
 Simulated time runs at ``speedup`` x wall clock; ``time_boot_ms`` follows simulated time.
 With a signing key it signs all it sends and drops (and counts) what is not correctly signed
@@ -51,6 +52,7 @@ from sim.emulator_telemetry import (
     TelemetryBuilder,
 )
 from sim.errors import SimError
+from sim.stops import coast_for
 
 CTE_THRESHOLD_M = 5.0
 HE_THRESHOLD_RAD = math.radians(5.0)
@@ -340,7 +342,7 @@ class Emulator:
                 self.mode_changes.append((self.t_s, name))
                 self._event("mode", name)
                 if name == "HOLD":
-                    w.brake[0] = True
+                    w.begin_stop(0, coast_for(self.info.profile.value, "hold"))
                 elif name == "MANUAL":
                     self._pilot_at = self.t_s + self.config.pilot_reaction_s
                 elif name == "AUTO":
@@ -356,7 +358,7 @@ class Emulator:
                 self.armed = arm
                 self._event("arm" if arm else "disarm", "throttle cut, braking" if not arm else "")
                 if not arm:
-                    w.brake[0] = True
+                    w.begin_stop(0, coast_for(self.info.profile.value, "disarm"))
             return MavResult.ACCEPTED
         if c.command == MavCmd.SET_MESSAGE_INTERVAL:
             if not self.config.message_interval_supported:

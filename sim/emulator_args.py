@@ -98,7 +98,8 @@ def add_emulator_run_arguments(p: argparse.ArgumentParser) -> None:
         default=None,
         metavar="MPS",
         help="refuse an unforced disarm (FAILED) above this ground speed, as Plane does while "
-        "it thinks it is flying (default: always accept)",
+        "it thinks it is flying (default: as measured in SITL, sim/stops.py: Plane 0.5 m/s, "
+        "Rover never)",
     )
     f = p.add_argument_group("fault injection")
     f.add_argument(

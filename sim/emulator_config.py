@@ -84,6 +84,15 @@ class EmulatorSummary:
         return json.dumps(asdict(self))
 
 
+def _refuse_disarm(args) -> float | None:
+    v = getattr(args, "refuse_disarm_above", None)
+    if v is not None:
+        return v
+    from sim.stops import REFUSES_DISARM_ABOVE_MPS
+
+    return REFUSES_DISARM_ABOVE_MPS.get(args.profile)
+
+
 def config_from_args(args) -> EmulatorConfig:
     """The namespace of sim/emulator_args.py (plus ``seed``) -> EmulatorConfig."""
     faults = FaultConfig(
@@ -118,7 +127,7 @@ def config_from_args(args) -> EmulatorConfig:
         duration_s=args.duration,
         pilot_reaction_s=args.pilot_reaction,
         message_interval_supported=not args.no_message_interval,
-        refuse_disarm_above_mps=getattr(args, "refuse_disarm_above", None),
+        refuse_disarm_above_mps=_refuse_disarm(args),
         faults=faults,
         signing_key=key,
     )

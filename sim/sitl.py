@@ -45,13 +45,17 @@ KMWH_HOME = (47.196890, -119.332600, 360.0, 53.7)
 class VehicleSpec:
     """One SITL vehicle: binary, physics model, ArduPilot's defaults file and our parameters.
 
-    ``params`` are ours, on top of ArduPilot's defaults, each for a reason:
+    ``params`` are ours, on top of ArduPilot's defaults, each for a reason (``LOG_BACKEND_TYPE
+    0`` on both: no dataflash logs filling the working directory during long campaigns):
     - rover: ``RC1_DZ 0`` (steering dead zone, default 30 us, would swallow small commands),
       ``ACRO_TURN_RATE 45`` (deg/s at full stick: the driver commands turn rates in ACRO, 45
       covers the study's 20 deg steering at up to 6 m/s with 0.09 deg/s per us);
     - plane (``plane-steering``): nose-wheel steering on servo 5 (``SERVO5_FUNCTION 26``),
       ground steering below 5 m (``GROUND_STEER_ALT 5``) at ``GROUND_STEER_DPS`` deg/s full
-      rudder, ``RC4_DZ 0``, and no throttle failsafe (RC comes from overrides, not a radio).
+      rudder, ``STEER2SRV_P 19.5`` (the steering controller's turning-circle diameter, m: the
+      model's nose wheel turns at 4.0 deg/s per m/s at full rudder, measured; the default 1.8
+      leaves the controller to its integrator, ~4 s of lag), ``RC4_DZ 0``, and no throttle
+      failsafe (RC comes from overrides, not a radio).
     """
 
     name: str
@@ -67,7 +71,7 @@ VEHICLES: Mapping[str, VehicleSpec] = {
         "ardurover",
         "rover",
         "rover.parm",
-        (("RC1_DZ", 0), ("RC3_DZ", 0), ("ACRO_TURN_RATE", 45)),
+        (("RC1_DZ", 0), ("RC3_DZ", 0), ("ACRO_TURN_RATE", 45), ("LOG_BACKEND_TYPE", 0)),
     ),
     "plane": VehicleSpec(
         "plane",
@@ -78,8 +82,10 @@ VEHICLES: Mapping[str, VehicleSpec] = {
             ("SERVO5_FUNCTION", 26),
             ("GROUND_STEER_ALT", 5),
             ("GROUND_STEER_DPS", 45),
+            ("STEER2SRV_P", 19.5),
             ("RC4_DZ", 0),
             ("THR_FAILSAFE", 0),
+            ("LOG_BACKEND_TYPE", 0),
         ),
     ),
 }

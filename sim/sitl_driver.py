@@ -1,12 +1,12 @@
 """The learned component in SITL: our perception-error model and the study's controller driving
 the real ArduPilot vehicle.
 
-    python -m sim.sitl_driver --conn tcp:127.0.0.1:5760 --vehicle rover --seed 5003 --json
+    python -m sim.sitl_driver --conn tcp:127.0.0.1:5760 --vehicle rover --seed0 5000 --scenarios 60 --index 4 --json
 
 Per taxi run (:class:`TaxiRun`, stepped on every true pose a :class:`GroundStation` hears):
 
 1. the true pose comes from SITL's SIMSTATE (the simulation, not the EKF) and is put in the
-   runway frame of companion geometry (cte > 0 left, he > 0 nose left);
+   runway frame of geometry/ (cte > 0 left, he > 0 nose left);
 2. the perception-error model of sim/perception.py (the same code and parameters as the
    emulator and the dataset, one ``NoiseSource(seed, [0])``, advanced on the same 50 ms grid
    of simulated time, so a seed gives the same noise, lock-ons and heading bursts as
@@ -40,8 +40,8 @@ from dataclasses import asdict, dataclass, field
 
 import numpy as np
 
-from companion.geometry import Runway, wrap_angle
 from companion.scenario import Scenario
+from geometry import Runway, wrap_angle
 from sim.controller import steering_command_rad
 from sim.errors import SimError
 from sim.perception import NoiseSource, PerceptionModel
@@ -67,7 +67,7 @@ def runway_for_start(
     run-up of ``run_up_m``, is at (``start_along_m``, ``scenario.start_cte_m``) with heading
     error ``scenario.start_he_rad``: lets one SITL instance serve run after run wherever the last
     one stopped. ``template`` gives name, size and elevation (default KMWH 04)."""
-    from companion.geometry import KMWH_04
+    from geometry import KMWH_04
 
     t = template or KMWH_04
     rw_heading = (heading_rad + scenario.start_he_rad) % (2 * math.pi)
@@ -117,6 +117,8 @@ class RunOutcome:
     ended_by: str = ""
     mean_speed_mps: float = 0.0
     sim_per_wall: float = 0.0  # achieved SITL speed-up over the run
+    # intervals [start_s, end_s] of each requirement's true violation (end: the run's end if open)
+    violations: dict = field(default_factory=lambda: {"cte": [], "he": []})
     trace: list = field(default_factory=list, repr=False)
 
     def to_dict(self, trace: bool = False) -> dict:
@@ -181,8 +183,6 @@ class TaxiRun:
         self._speed_n = 0
         self._prev_along: float | None = None
         self.along = self.cte = self.he = 0.0
-        from sim.scenarios import PeriodOfDay  # noqa: F401 - scenario enums come from companion
-
         self.out = RunOutcome(
             sticks.vehicle,
             seed,
@@ -302,6 +302,12 @@ class TaxiRun:
                 o.first_cte_violation_s = round(t, 3)
             if o.first_he_violation_s is None and h >= HE_THR_DEG:
                 o.first_he_violation_s = round(t, 3)
+            for req, on in (("cte", c >= CTE_THR_M), ("he", h >= HE_THR_DEG)):
+                iv = o.violations[req]
+                if on and (not iv or iv[-1][1] is not None):
+                    iv.append([round(t, 3), None])
+                elif not on and iv and iv[-1][1] is None:
+                    iv[-1][1] = round(t, 3)
             self._speed_sum += pose.speed_mps
             self._speed_n += 1
         o.duration_s = round(t, 3)
@@ -352,6 +358,9 @@ class TaxiRun:
         self._ended_s = t
         o = self.out
         o.ended_by = why
+        for iv in o.violations.values():
+            if iv and iv[-1][1] is None:
+                iv[-1][1] = round(t, 3)
         o.mean_speed_mps = round(self._speed_sum / max(1, self._speed_n), 3)
         wall = time.monotonic() - self._wall0 if self._wall0 else 0.0
         o.sim_per_wall = round((self.gcs.sim_s - self._sim0) / wall, 2) if wall > 0 else 0.0
@@ -396,16 +405,19 @@ def main(argv: Sequence[str] | None = None) -> int:
     )
     p.add_argument("--conn", required=True, help="SITL serial0, e.g. tcp:127.0.0.1:5760")
     p.add_argument("--vehicle", choices=sorted(STICKS), default="rover")
-    p.add_argument("--seed", type=int, default=0, help="scenario/noise seed (as bench.closed_loop)")
+    p.add_argument("--seed0", type=int, default=5000, help="draw seed (bench.closed_loop --seed0)")
+    p.add_argument("--scenarios", type=int, default=60, help="draw size (bench --scenarios)")
+    p.add_argument("--index", type=int, default=0, help="scenario index in the draw")
     p.add_argument("--start-limit", type=float, default=4.0, help="start |cte|/|he| limit (m/deg)")
     p.add_argument("--run-up", type=float, default=12.0, metavar="M", help="run-up length, m")
     p.add_argument("--write-config", metavar="OUT.yaml", help="write the run's monitor config here")
     p.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     args = p.parse_args(argv)
     try:
-        from bench.closed_loop import scenarios_for
+        from sim.sitl_session import bench_scenarios
 
-        scenario = scenarios_for(1, args.seed, args.start_limit or None)[0]
+        draw = bench_scenarios(args.scenarios, args.seed0, args.start_limit or None)
+        scenario = draw[args.index]
         with GroundStation(args.conn) as gcs:
             prepare_vehicle(gcs, args.vehicle)
             pose = gcs.pose
@@ -414,7 +426,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 from sim.sitl_session import write_monitor_config
 
                 write_monitor_config(args.write_config, rw, args.vehicle, scenario)
-            run = TaxiRun(gcs, STICKS[args.vehicle], scenario, args.seed, rw)
+            run = TaxiRun(gcs, STICKS[args.vehicle], scenario, args.seed0 + args.index, rw)
             start_driving(gcs, args.vehicle)
             out = drive(gcs, run)
     except SimError as exc:

@@ -75,6 +75,8 @@ class GroundStation:
         component: int = GCS_COMPONENT,
         on_pose: Callable[[Pose], None] | None = None,
     ) -> None:
+        self.conn = conn
+        self.component = component
         self.link = _connect(conn, component, connect_timeout_s)
         self.on_pose = on_pose
         self.vehicle_system: int | None = None
@@ -281,6 +283,13 @@ class GroundStation:
         """RC_CHANNELS_OVERRIDE of channels 1..len (65535: leave that channel alone)."""
         ch = tuple(int(c) for c in channels) + (65535,) * (8 - len(channels))
         self.send(m.RcChannelsOverride(*self.target, ch))
+
+    def reconnect(self, timeout_s: float = 60.0) -> None:
+        """A new TCP connection to the same serial0 (after an autopilot reboot, which closes
+        it); everything heard so far is kept."""
+        self.link.close()
+        self.link = _connect(self.conn, self.component, timeout_s)
+        self._next_hb_sim = self._next_hb_wall = 0.0
 
     def texts_from(self, component: int) -> list[Text]:
         return [t for t in self.texts if t.src_component == component]

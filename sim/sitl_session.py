@@ -31,8 +31,8 @@ import threading
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from companion.geometry import Runway
 from companion.scenario import Scenario
+from geometry import Runway
 from sim.errors import SimError
 from sim.sitl import SitlConfig, SitlProcess
 from sim.sitl_gcs import MSG_SIMSTATE, GroundStation, SitlTimeout
@@ -40,7 +40,8 @@ from sim.sitl_sticks import STICKS
 
 # What the driver reads on serial0, Hz of simulated time: SIMSTATE on the world's 50 ms grid;
 # the EKF's velocity (speed) and attitude (clock, EKF yaw) at the same rate.
-GCS_RATES_HZ = {MSG_SIMSTATE: 20.0, 33: 20.0, 30: 20.0, 74: 4.0}
+# HEARTBEAT at 10 Hz: the mode change the companion commands is seen within 0.1 s, not 1 s.
+GCS_RATES_HZ = {MSG_SIMSTATE: 20.0, 33: 20.0, 30: 20.0, 74: 4.0, 0: 10.0}
 RUN_UP_M = {"rover": 12.0, "plane": 14.0}  # straight run-up from rest to 5 m/s (measured)
 PROFILE = {"rover": ("ardupilot-rover", "hold"), "plane": ("ardupilot-plane", "manual")}
 EKF_READY = "is using GPS"
@@ -50,6 +51,18 @@ def free_udp_port() -> int:
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
         s.bind(("127.0.0.1", 0))
         return s.getsockname()[1]
+
+
+def bench_scenarios(n: int, seed0: int, start_limit: float | None = 4.0) -> list[Scenario]:
+    """bench.closed_loop.scenarios_for, without importing bench (a higher room): scenario i of
+    ``n`` runs on world seed ``seed0 + i``; with ``start_limit``, one LHS draw of ``n`` with
+    start |cte| <= limit m and |he| <= limit deg, else the emulator's own draw per seed."""
+    from sim.scenarios import ScenarioSpace, sample_scenarios
+
+    if start_limit is None:
+        return [sample_scenarios(1, seed0 + i)[0] for i in range(n)]
+    lim = (-start_limit, start_limit)
+    return sample_scenarios(n, seed0, ScenarioSpace(start_cte_m=lim, start_he_deg=lim))
 
 
 def prepare_vehicle(gcs: GroundStation, vehicle: str, ekf_sim_s: float = 150.0) -> None:
@@ -108,7 +121,7 @@ def companion_command(
 ) -> list[str]:
     """The companion as a user starts it (the console script beside this Python)."""
     exe = Path(sys.executable).with_name("companion")
-    head = [str(exe)] if exe.exists() else [sys.executable, "-m", "companion.cli"]
+    head = [str(exe)] if exe.exists() else [sys.executable, "-m", "cli"]
     cmd = [*head, "--conn", f"udp:{port}", "--config", str(config)]
     cmd += ["--time-scale", f"{speedup:g}", "--log", str(out / "cycles.jsonl")]
     cmd += ["--summary-json", str(out / "summary.json"), "--quiet", *args]

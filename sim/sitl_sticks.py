@@ -51,7 +51,7 @@ class SticksSpec:
     full_turn_rate_dps: float  # turn rate at full stick in drive_mode
     speed_stick: bool  # True: throttle stick = desired speed (rover); False: direct throttle
     full_speed_mps: float = 0.0  # speed at full throttle stick (speed_stick)
-    throttle_ff: float = 0.16  # direct throttle: feed-forward at the target speed (0..1)
+    throttle_ff_per_mps: float = 0.027  # direct throttle: feed-forward per m/s of target speed
     throttle_kp: float = 0.08  # per m/s of speed error
     throttle_ki: float = 0.04  # per m/s s
     manual_gain: float = 0.0  # MANUAL: yaw rad/s per unit rudder per m/s (plane)
@@ -103,7 +103,7 @@ PLANE = SticksSpec(
     throttle_channel=3,
     full_turn_rate_dps=45.0,  # GROUND_STEER_DPS (sim/sitl.py)
     speed_stick=False,
-    manual_gain=math.radians(5.0),  # SIM_Plane: nose wheel yaw rate = rudder * v * 5 deg
+    manual_gain=math.radians(4.02),  # measured: 1.0 deg/s at rudder 0.05 and 5 m/s, in MANUAL
 )
 STICKS = {"rover": ROVER, "plane": PLANE}
 
@@ -120,5 +120,6 @@ class SpeedLoop:
         if s.speed_stick:
             return s.speed_stick_for(target_mps)
         err = target_mps - speed_mps
-        self.integral = max(-2.0, min(2.0, self.integral + err * dt_s))
-        return s.throttle_ff + s.throttle_kp * err + s.throttle_ki * self.integral
+        self.integral = max(-5.0, min(5.0, self.integral + err * dt_s))
+        ff = s.throttle_ff_per_mps * target_mps
+        return ff + s.throttle_kp * err + s.throttle_ki * self.integral

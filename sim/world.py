@@ -29,8 +29,10 @@ State after any ``step()`` (all arrays shape (N,), SI units, signs of geometry/r
     ``lock_count``, ``burst_count``).
 
 Per-vehicle overrides (bool arrays the emulator may set at any time):
-    ``brake[i] = True``: throttle cut and braking at ``controller.brake_mps2`` to a stop, steering
-    centred (Rover HOLD, disarm). ``stopped`` tells when speed has reached 0.
+    ``brake[i] = True``: throttle cut, the vehicle coasts to a stop as ArduPilot's do (sim/stops.py:
+    after ``coast[i].dead_s`` the speed decays with time constant ``coast[i].tau_s``), steering
+    centred (Rover HOLD, disarm). ``begin_stop(i, coast)`` sets both. ``stopped`` tells when
+    speed has reached 0.
     ``pilot[i] = True``: a simulated pilot steers on the TRUE cte/he (same law, evaluated every
     integration step, i.e. continuously) instead of the estimator. The estimator keeps running
     (its outputs are still reported). The pilot's reaction time is NOT modelled here: the
@@ -52,6 +54,7 @@ from geometry import KMWH_04, Runway, wrap_angle
 from sim.controller import ControllerParams, rate_limited, steering_command_rad, throttle_accel_mps2
 from sim.errors import SimError
 from sim.perception import NoiseSource, PerceptionModel, PerceptionParams
+from sim.stops import Coast
 
 
 @dataclass(frozen=True)
@@ -124,6 +127,8 @@ class TaxiWorld:
         self.distance_m = np.zeros(n)
         self.done = np.zeros(n, bool)
         self.brake = np.zeros(n, bool)
+        self.coast = [Coast()] * n  # how each vehicle stops once brake is set (sim/stops.py)
+        self._brake_t0 = np.full(n, np.nan)  # when the current stop began (NaN: none)
         self.pilot = np.zeros(n, bool)
         self.n_estimates = np.zeros(n, np.int64)
         self.new_estimate = np.zeros(n, bool)
@@ -153,7 +158,28 @@ class TaxiWorld:
         lat, lon = self.runway.from_runway(self.along_m, self.cte_m)
         return np.atleast_1d(lat), np.atleast_1d(lon)
 
+    def begin_stop(self, i: int, coast: Coast) -> None:
+        """Vehicle ``i`` cuts its throttle and coasts as ``coast`` says (a HOLD, a disarm)."""
+        self.coast[i] = coast
+        self.brake[i] = True
+
     # -- stepping -----------------------------------------------------------------------------
+    def _accel(self) -> np.ndarray:
+        """Longitudinal acceleration this step: the throttle command, or the coast of a
+        stopping vehicle (sim/stops.py) after its dead time."""
+        acc = self.accel_cmd_mps2
+        if not self.brake.any():
+            self._brake_t0[:] = np.nan
+            return acc
+        t0 = self._brake_t0
+        t0[self.brake & np.isnan(t0)] = self.t_s
+        t0[~self.brake] = np.nan
+        tau = np.array([c.tau_s for c in self.coast])
+        dead = np.array([c.dead_s for c in self.coast])
+        rest = np.array([c.rest_mps for c in self.coast])
+        coasting = self.brake & (self.t_s - np.nan_to_num(t0) >= dead - 1e-9)
+        return np.where(coasting, -(self.speed_mps + rest) / tau, acc)
+
     def _control_tick(self) -> None:
         active = ~self.done
         est_c, est_h = self.perception.estimate(self.cte_m, self.he_rad)
@@ -181,7 +207,7 @@ class TaxiWorld:
         if self.brake.any():
             target = np.where(self.brake & ~self.pilot, 0.0, target)
         steer = rate_limited(self.steer_rad, target, math.radians(ctl.max_steer_rate_deg_s), dt)
-        accel = np.where(self.brake, -ctl.brake_mps2, self.accel_cmd_mps2)
+        accel = self._accel()
         v0 = self.speed_mps
         v1 = np.maximum(v0 + accel * dt, 0.0)
         v = 0.5 * (v0 + v1)

@@ -56,14 +56,16 @@ def test_plane_manual_pilot_takes_over_after_reaction_time_and_steers_back():
         comp.close()
 
 
-def test_disarm_cuts_throttle_and_brakes_to_a_stop():
+def test_disarm_cuts_throttle_and_coasts_to_a_stop_as_arduplane():
     emu, comp = _pair(AutopilotProfile.ARDUPILOT_PLANE)
     try:
         comp.send(arm_disarm_command(1, 1, arm=False))
         _step_for(emu, 0.2)
         assert [(a.command, a.result) for a in _acks(comp)] == [(400, 0)]
         assert not emu.armed
-        _step_for(emu, 5.0)
+        _step_for(emu, 5.0)  # ArduPlane coasts (tau 2.95 s, sim/stops.py): still rolling
+        assert 0.3 < float(emu.world.speed_mps[0]) < 1.5
+        _step_for(emu, 15.0)
         assert float(emu.world.speed_mps[0]) == 0.0 and emu.summary().stopped_s is not None
     finally:
         emu.close()

@@ -23,24 +23,24 @@ def rover_cte(tmp_path_factory):
 
 def test_world_outcome_reproduces_the_closed_loop_world_after_the_action(rover_cte):
     _path, cfg, fc = rover_cte
-    run = run_closed_loop(53, cfg, fc, action_enabled=True)
+    run = run_closed_loop(99, cfg, fc, action_enabled=True)
     assert run.outcomes and run.outcomes[0].acked
     t_a = run.outcomes[0].t_ns / 1e9
-    got = world_outcome(53, sample_scenarios(1, 53)[0], "hold", t_a)
+    got = world_outcome(99, sample_scenarios(1, 99)[0], "hold", t_a)
     assert got == (
         run.first_cte_violation_s,
         run.first_he_violation_s,
         run.max_abs_cte_m,
         run.duration_s,
     )
-    off = world_outcome(53, sample_scenarios(1, 53)[0], None, None)
+    off = world_outcome(99, sample_scenarios(1, 99)[0], None, None)
     assert off[0] is not None and run.first_cte_violation_s is None  # the action mattered
 
 
 def test_in_process_loop_warns_and_acts_like_the_udp_loop(tmp_path, rover_cte):
     path, cfg, fc = rover_cte
-    sim = run_closed_loop(53, cfg, fc, action_enabled=True)
-    live = run_live(tmp_path, 53, 60.0, path)
+    sim = run_closed_loop(99, cfg, fc, action_enabled=True)
+    live = run_live(tmp_path, 99, 60.0, path)
     t_sim = sim.warnings()[0].t_s
     t_live = breach_texts(live.emulator, "CTE")[0]["t_s"]
     assert abs(t_sim - t_live) <= 1.0  # one control cycle of scheduling jitter at most

@@ -8,7 +8,8 @@ Reusable by other SITL tests (interface in sim/sitl_session.py and /work/notes/h
   machine slows it down instead of breaking it);
 - ``rover_session`` / ``plane_session``: one SITL instance per test module (module scope: the
   EKF start-up, ~40 simulated s, is paid once), EKF using GPS, a free instance number;
-- ``sitl_session_factory(vehicle)``: a fresh instance for tests that disturb it (reboot, freeze).
+- ``sitl_session_factory(vehicle)`` (function scope) and ``sitl_session_factory_module``: a
+  fresh instance for tests that disturb it (reboot, freeze).
 
 Skipped, with the reason, only when the binaries are absent (``sim.sitl.find_sitl_dir``:
 ``$COMPANION_SITL_DIR``, ``<repo>/../shared/sitl``, ``/work/shared/sitl``). Tests marked
@@ -62,15 +63,29 @@ def plane_session(sitl_speedup):
     s.close()
 
 
-@pytest.fixture
-def sitl_session_factory(sitl_speedup):
+def _factory(speedup):
     made = []
 
     def make(vehicle: str):
-        s = _session(vehicle, sitl_speedup)
+        s = _session(vehicle, speedup)
         made.append(s)
         return s
 
+    return make, made
+
+
+@pytest.fixture
+def sitl_session_factory(sitl_speedup):
+    make, made = _factory(sitl_speedup)
+    yield make
+    for s in made:
+        s.close()
+
+
+@pytest.fixture(scope="module")
+def sitl_session_factory_module(sitl_speedup):
+    """The same, module scope: instances for a module's fixtures, closed after its tests."""
+    make, made = _factory(sitl_speedup)
     yield make
     for s in made:
         s.close()

@@ -12,22 +12,22 @@ import math
 
 import pytest
 
-from bench.closed_loop import scenarios_for
 from mavlink_io.commands import MavCmd, MavResult
 from sim.sitl_gcs import SitlTimeout
+from sim.sitl_session import bench_scenarios
 
 pytestmark = [pytest.mark.sitl, pytest.mark.timeout(420)]
 
 # Scenario 4 of the closed-loop bench's draw 5000 (world seed 5004): the estimator slides onto
 # a parallel line; without the monitor the rover crosses 5 m, with it HOLD stops it short.
-SEED0, INDEX = 5000, 4
+SEED0, N, INDEX = 5000, 60, 4
 HOLD, ACRO, AUTO = 4, 1, 10
 
 
 @pytest.fixture(scope="module")
 def pair(rover_session):
     """(warnings-only run, action-enabled run) of the violating scenario."""
-    sc = scenarios_for(INDEX + 1, SEED0, 4.0)[INDEX]
+    sc = bench_scenarios(N, SEED0, 4.0)[INDEX]
     seed = SEED0 + INDEX
     off = rover_session.run(sc, seed, monitor=True, action_enabled=False, max_s=70)
     on = rover_session.run(sc, seed, monitor=True, action_enabled=True, max_s=70, record_tlog=True)

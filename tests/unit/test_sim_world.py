@@ -70,12 +70,23 @@ def test_estimates_are_produced_only_at_control_ticks():
     assert ticks[9] and not ticks[8]
 
 
-def test_brake_stops_the_vehicle_and_pilot_recovers_from_a_locked_estimator():
+def test_brake_coasts_the_vehicle_to_a_stop_and_pilot_recovers_from_a_locked_estimator():
+    from sim.stops import Coast
+
     w = TaxiWorld([_sc(0.0, 0.0), _sc(0.0, 0.0)], config=PERFECT)
-    w.brake[0] = True
-    for _ in range(100):
+    coast = Coast(tau_s=1.9, dead_s=0.2, rest_mps=0.01)
+    w.begin_stop(0, coast)
+    v0, travelled, slow_s = float(w.speed_mps[0]), 0.0, None
+    for _ in range(300):  # 15 s: an ArduRover HOLD coast from 5 m/s ends after ~11.8 s
+        a0 = float(w.along_m[0])
         w.step()
+        travelled += float(w.along_m[0]) - a0
+        if slow_s is None and w.speed_mps[0] < 0.1:
+            slow_s = w.t_s
     assert w.stopped[0] and not w.stopped[1]
+    # the coast's travel: v0 (dead + tau) minus the rest term's share, within 3 %
+    assert travelled == pytest.approx(v0 * (coast.dead_s + coast.tau_s), rel=0.03)
+    assert slow_s == pytest.approx(coast.dead_s + coast.tau_s * math.log(v0 / 0.1), rel=0.05)
     # Fake a lock: estimator says 8 m to the right; the autopilot follows; the pilot does not.
     w2 = TaxiWorld([_sc(0.0, 0.0), _sc(0.0, 0.0)])
     w2.perception.state.lock_offset_m[:] = 8.0

@@ -1,0 +1,160 @@
+"""The monitor against an autopilot that goes silent and one that reboots: it notices, and it
+recovers without being restarted (telemetry at the rates it asks for again, forecasts again).
+
+The autopilot's silence is real: SITL frozen (SIGSTOP) and resumed; the reboot is ArduPilot's
+own (MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN from the ground station), which resets its stream rates
+and its clock. One companion process watches through both, as a user leaves it running; the
+module fixture drives the sequence once and the tests read what it recorded.
+"""
+
+from __future__ import annotations
+
+import json
+import signal
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import pytest
+
+from sim.sitl_session import (
+    RUN_UP_M,
+    Companion,
+    bench_scenarios,
+    companion_command,
+    prepare_vehicle,
+    write_monitor_config,
+)
+
+pytestmark = [pytest.mark.sitl, pytest.mark.timeout(420)]
+
+REBOOT = 246  # MAV_CMD_PREFLIGHT_REBOOT_SHUTDOWN
+
+
+def _wait_line(comp: Companion, fragment: str, since: int, wall_s: float, gcs=None) -> int:
+    """Index of the first companion output line after ``since`` containing ``fragment``
+    (case-insensitive), pumping the ground station meanwhile; -1 after ``wall_s``."""
+    end = time.monotonic() + wall_s
+    frag = fragment.lower()
+    while time.monotonic() < end:
+        for i in range(since, len(comp.lines)):
+            if frag in comp.lines[i].lower():
+                return i
+        if gcs is not None:
+            gcs.pump(0.05)
+        else:
+            time.sleep(0.05)
+    return -1
+
+
+def _boots(tlog_path: Path) -> list[dict[str, list[float]]]:
+    """Per autopilot boot (time_boot_ms going back), the boot times of each message name from
+    the autopilot in the companion's tlog (a message without its own time gets the last)."""
+    from mavlink_io.tlog import read_tlog
+
+    boots: list[dict[str, list[float]]] = [{}]
+    last = None
+    with open(tlog_path, "rb") as f:
+        for _t, p in read_tlog(f):
+            if p.bad or (p.src_system, p.src_component) != (1, 1):
+                continue
+            tb = getattr(p._py, "time_boot_ms", None)
+            if tb is not None:
+                if last is not None and tb + 1000 < last:
+                    boots.append({})
+                last = tb
+            if last is not None:
+                boots[-1].setdefault(p.name, []).append(last / 1000.0)
+    return boots
+
+
+def _rate(times: list[float], t_from: float, t_to: float) -> float:
+    ts = [t for t in times if t_from <= t <= t_to]
+    return (len(ts) - 1) / (ts[-1] - ts[0]) if len(ts) > 2 and ts[-1] > ts[0] else 0.0
+
+
+@dataclass
+class Watched:
+    lines: list[str]
+    lost: int
+    regained: int
+    reboot_line: int
+    summary: dict
+    tlog: Path
+    cycles: list[dict]
+    reboots_seen_by_gcs: int
+
+
+@pytest.fixture(scope="module")
+def watched(sitl_session_factory_module, tmp_path_factory):
+    s = sitl_session_factory_module("rover")
+    g = s.gcs
+    out = tmp_path_factory.mktemp("link")
+    scen = bench_scenarios(60, 5000, 4.0)[2]  # nominal: only a taxi run to forecast is needed
+    pose = g.pose
+    from sim.sitl_driver import TaxiRun, drive, runway_for_start, start_driving
+    from sim.sitl_sticks import STICKS
+
+    rw = runway_for_start((pose.lat_deg, pose.lon_deg), pose.yaw_rad, scen, RUN_UP_M["rover"])
+    cfg = write_monitor_config(out / "m.yaml", rw, "rover", scen, speedup=s.speedup)
+    tlog = out / "run.tlog"
+    comp = Companion(
+        companion_command(s.port, cfg, s.speedup, out, args=("--record", str(tlog))), out
+    )
+    try:
+        assert _wait_line(comp, "AUTOPILOT: system 1", 0, 120, g) >= 0, comp.text()[-2000:]
+        g.run_for(15)  # its stream requests take effect
+        # 1. the autopilot goes silent (frozen), then comes back
+        n = len(comp.lines)
+        s.sitl.signal(signal.SIGSTOP)
+        try:
+            lost = _wait_line(comp, "heartbeat lost", n, 60)
+        finally:
+            s.sitl.signal(signal.SIGCONT)
+        regained = _wait_line(comp, "regained", n, 60, g)
+        g.run_for(10)
+        # 2. ArduPilot reboots: a new clock, its stream rates back to its defaults
+        n = len(comp.lines)
+        g.command(REBOOT, (1.0,), sim_s=2.0, attempts=1)
+        time.sleep(1.0)
+        g.reconnect()
+        g.wait_until(lambda: g.reboots >= 1, wall_s=60, what="the autopilot back after reboot")
+        prepare_vehicle(g, "rover")
+        reboot_line = _wait_line(comp, "reboot", n, 5, g)
+        # 3. a short taxi run after the reboot, for the monitor to forecast
+        run = TaxiRun(g, STICKS["rover"], scen, 5002, rw, max_s=30.0)
+        start_driving(g, "rover")
+        drive(g, run)
+    finally:
+        summary = comp.stop()
+    cycles = [json.loads(x) for x in (out / "cycles.jsonl").read_text().splitlines() if x]
+    return Watched(comp.lines, lost, regained, reboot_line, summary, tlog, cycles, g.reboots)
+
+
+def test_a_silent_autopilot_is_noticed_and_its_return_too(watched):
+    assert watched.lost >= 0, "no 'heartbeat lost' while SITL was frozen"
+    assert watched.regained > watched.lost, "no 'regained' after SITL resumed"
+    assert watched.summary["stopped_by"] == "SIGTERM"  # the same process ran on throughout
+
+
+def test_after_a_reboot_the_telemetry_comes_back_at_the_rates_asked_for(watched):
+    boots = _boots(watched.tlog)
+    assert len(boots) >= 2 and watched.reboots_seen_by_gcs >= 1
+    after = boots[-1]
+    t_end = max(after["ATTITUDE"])
+    for name, hz in (("GLOBAL_POSITION_INT", 10.0), ("ATTITUDE", 10.0)):
+        rate = _rate(after[name], t_end - 25.0, t_end)
+        assert abs(rate - hz) <= 0.1 * hz, (name, rate)
+
+
+def test_after_a_reboot_the_monitor_forecasts_the_next_taxi_run(watched):
+    late = watched.cycles[-40:]
+    assert any("cte" in c["forecasts"] for c in late), "no forecasts after the reboot"
+
+
+@pytest.mark.xfail(
+    strict=True,
+    reason="reboot detection is engineer h14b's (companion/app.py); not on main when written",
+)
+def test_the_reboot_itself_is_reported(watched):
+    assert watched.reboot_line >= 0, "the companion said nothing about the reboot"
