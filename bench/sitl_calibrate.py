@@ -141,7 +141,7 @@ def sitl_stop(g, sticks, action: str, v0: float, heading_rad: float) -> dict:
     out = _stop_metrics(samples, v_start)
     out.update(action=action, result=MavResult(result).name, ack_sim_s=round(ack_sim_s, 3))
     if refused:  # what the autopilot said, and the stop is the throttle closed instead
-        out["refusal"] = [t.text for t in g.texts[n_texts:] if t.src_component == 1][:3]
+        out["refusal"] = [t.text for t in g.texts[n_texts:] if "arm" in t.text.lower()][:3]
     if not g.armed:
         g.arm(True)
     return out
@@ -230,6 +230,72 @@ def sitl_heading(g, sticks, speed_mps: float = 5.0, hold_s: float = 10.0) -> lis
     return out
 
 
+STEER_STEP_DEG = 5.0
+
+
+def _step_response(samples: list[tuple[float, float]], target_dps: float) -> dict:
+    """(t since the step, yaw rate deg/s) -> the response's 63 % rise time and steady gain."""
+    t = np.array([x[0] for x in samples])
+    r = np.array([x[1] for x in samples])
+    steady = float(np.median(r[t >= t[-1] - 1.0]))
+    rise = t[np.flatnonzero(r >= 0.63 * steady)]
+    return {
+        "commanded_dps": round(target_dps, 3),
+        "steady_dps": round(steady, 3),
+        "gain": round(steady / target_dps, 3),
+        "rise_63_s": round(float(rise[0]), 3) if rise.size else None,
+    }
+
+
+def sitl_steering(g, sticks, speed_mps: float = 5.0, hold_s: float = 4.0) -> dict:
+    """A step of the study's steering angle (5 deg left) driving straight at 5 m/s: the TRUE
+    yaw rate against the bicycle's v tan(steer) / L, through the driver's sticks."""
+    from sim.world import WorldConfig
+
+    loop = _drive_straight(g, sticks, speed_mps, g.pose.yaw_rad, settle_s=3.0)
+    L = WorldConfig().wheelbase_m
+    t0, last, prev = g.sim_s, [g.sim_s], [g.pose]
+    samples: list[tuple[float, float]] = []
+
+    def step() -> bool:
+        p = g.pose
+        dt = max(0.0, g.sim_s - last[0])
+        last[0] = g.sim_s
+        turn = p.speed_mps * math.tan(math.radians(STEER_STEP_DEG)) / L
+        g.rc_override(
+            sticks.channels(sticks.turn_stick(turn), loop.throttle(speed_mps, p.speed_mps, dt))
+        )
+        if dt > 0 and p is not prev[0]:
+            rate = -math.degrees(math.remainder(p.yaw_rad - prev[0].yaw_rad, 2 * math.pi)) / (
+                p.t_s - prev[0].t_s or dt
+            )
+            samples.append((g.sim_s - t0, rate))
+        prev[0] = p
+        return g.sim_s - t0 >= hold_s
+
+    g.wait_until(step, sim_s=hold_s + 5)
+    target = math.degrees(speed_mps * math.tan(math.radians(STEER_STEP_DEG)) / L)
+    return _step_response(samples, target)
+
+
+def world_steering(speed_mps: float = 5.0, hold_s: float = 4.0) -> dict:
+    """The same step in TaxiWorld (its steering rate limit, 15 deg/s, is the only lag)."""
+    from companion.scenario import CloudCover, PeriodOfDay, Scenario
+    from sim.perception import PerceptionParams
+    from sim.world import TaxiWorld, WorldConfig
+
+    cfg = WorldConfig(start_speed_mps=speed_mps, perception=PerceptionParams(perfect=True))
+    w = TaxiWorld([Scenario(PeriodOfDay.MORNING, CloudCover.NONE, 0.0, 0.0)], config=cfg)
+    samples, t0 = [], w.t_s
+    while w.t_s - t0 < hold_s:
+        w.steer_cmd_rad[:] = math.radians(STEER_STEP_DEG)
+        he0 = float(w.he_rad[0])
+        w.step()
+        samples.append((w.t_s - t0, math.degrees(float(w.he_rad[0]) - he0) / cfg.dt_s))
+    target = math.degrees(speed_mps * math.tan(math.radians(STEER_STEP_DEG)) / cfg.wheelbase_m)
+    return _step_response(samples, target)
+
+
 RECOVERY_START = (4.0, 3.0)  # |cte| m, heading toward the edge deg
 
 
@@ -312,6 +378,172 @@ def world_recovery(pilot_reaction_s: float = 1.0) -> dict:
     return _recovery_metrics(samples, 5.0 * math.sin(math.radians(he0)))
 
 
+# -- the companion's link (serial1 / the emulator's link) --------------------------------------------
+_NAMES = {33: "GLOBAL_POSITION_INT", 30: "ATTITUDE", 74: "VFR_HUD", 24: "GPS_RAW_INT", 2: "SYSTEM_TIME", 193: "EKF_STATUS_REPORT"}  # fmt: skip
+_TIMED_NAMES = ("GLOBAL_POSITION_INT", "ATTITUDE", "SYSTEM_TIME")
+
+
+def link_measure(port: int, sim_clock, speedup: float, listen_s: float = 30.0, modes=()) -> dict:
+    """Be the companion on udpin ``port`` (system 1, component 191, its heartbeat): note the
+    autopilot's default streams for 5 simulated s, ask for the companion's rates
+    (mavlink_io.streams, as the live monitor does), measure each stream's rate and jitter
+    over ``listen_s`` simulated s, then send DO_SET_MODE for each of ``modes`` (the mode it
+    is already in, or the stop mode) and time each COMMAND_ACK. Simulated times: message
+    times from time_boot_ms (a message without its own takes the last timed one's).
+    ``sim_clock()`` pumps the other side when it runs in this thread (the emulator)."""
+    from mavlink_io.commands import set_mode_command
+    from mavlink_io.connection import MavlinkLink
+    from mavlink_io.identity import HeartbeatSchedule
+    from mavlink_io.messages import CommandAck
+    from mavlink_io.streams import DEFAULT_RATES_HZ, StreamRequester
+
+    link = MavlinkLink(f"udpin:127.0.0.1:{port}", 1, 191)
+    hb = HeartbeatSchedule()
+    req = StreamRequester(1, 1)
+    boot = [None]
+    seen: dict[str, list[float]] = {n: [] for n in _NAMES.values()}
+    acks: list = []
+
+    def pump(wall_s: float) -> None:
+        end = time.monotonic() + wall_s
+        while time.monotonic() < end:
+            sim_clock()
+            now = time.monotonic_ns()
+            for m in hb.poll(int(now * speedup)):
+                link.send(m)
+            for p in link.recv(0.005):
+                if p.bad or p.src_component != 1:
+                    continue
+                tb = getattr(p._py, "time_boot_ms", None)
+                if tb is not None and p.name in _TIMED_NAMES:
+                    boot[0] = tb / 1000.0
+                if p.name in seen and boot[0] is not None:
+                    seen[p.name].append(boot[0] if p.name not in _TIMED_NAMES else tb / 1000.0)
+                msg = p.message()
+                if isinstance(msg, CommandAck):
+                    acks.append((time.monotonic(), boot[0], msg))
+                    req.on_ack(msg, int(now * speedup))
+                if req is not None:
+                    req.on_message(p.msg_id, int(now * speedup))
+
+    try:
+        pump(5.0 / speedup)
+        t_def = boot[0] or 0.0
+        defaults = {n: _rate(ts, t_def - 4.0, t_def) for n, ts in seen.items()}
+        t_req = time.monotonic()
+        while time.monotonic() - t_req < (listen_s + 5.0) / speedup:
+            for m in req.poll(int(time.monotonic_ns() * speedup)):
+                link.send(m)
+            pump(0.02)
+        t1 = boot[0]
+        out = {
+            "default_hz": defaults,
+            "requested_hz": {_NAMES[k]: v for k, v in DEFAULT_RATES_HZ.items()},
+        }
+        out["rates"] = {n: _stream_stats(ts, t1 - listen_s, t1) for n, ts in seen.items()}
+        lat = []
+        for mode in modes:
+            n = len(acks)
+            t_send, b_send = time.monotonic(), boot[0]
+            link.send(set_mode_command(1, 1, mode))
+            while len(acks) == n and time.monotonic() - t_send < 5.0:
+                pump(0.005)
+            if len(acks) > n:
+                t_ack, b_ack, ack = acks[n]
+                lat.append({"wall_ms": round((t_ack - t_send) * 1e3, 2), "sim_ms_wall_x_speedup": round((t_ack - t_send) * 1e3 * speedup, 1), "boot_ms_delta": round((b_ack - b_send) * 1e3, 1), "result": int(ack.result)})  # fmt: skip
+        out["mode_ack"] = lat
+        return out
+    finally:
+        link.close()
+
+
+def _rate(ts: list[float], a: float, b: float) -> float:
+    sel = [t for t in ts if a <= t <= b]
+    return (
+        round((len(sel) - 1) / (sel[-1] - sel[0]), 2) if len(sel) > 2 and sel[-1] > sel[0] else 0.0
+    )
+
+
+def _stream_stats(ts: list[float], a: float, b: float) -> dict:
+    sel = [t for t in ts if a <= t <= b]
+    gaps = np.diff(sel) if len(sel) > 2 else np.array([])
+    return {
+        "hz": _rate(ts, a, b),
+        "gap_ms_mean": round(float(gaps.mean()) * 1e3, 1) if gaps.size else None,
+        "gap_ms_sd": round(float(gaps.std()) * 1e3, 1) if gaps.size else None,
+        "gap_ms_max": round(float(gaps.max()) * 1e3, 1) if gaps.size else None,
+    }
+
+
+def emulator_link(profile: str, speedup: float, modes) -> dict:
+    """:func:`link_measure` against sim.emulator.Emulator (same streams, same requests),
+    stepped in this thread so one process measures both sides."""
+    from mavlink_io.profiles import AutopilotProfile
+    from sim.emulator import Emulator, EmulatorConfig
+    from sim.sitl_session import free_udp_port
+
+    port = free_udp_port()
+    emu = Emulator(f"udpout:127.0.0.1:{port}", EmulatorConfig(profile=AutopilotProfile(profile), seed=1, speedup=speedup, duration_s=400.0))  # fmt: skip
+    wall0, t0 = time.monotonic(), emu.t_s
+
+    def clock() -> None:
+        while emu.t_s - t0 < (time.monotonic() - wall0) * speedup and not emu.finished:
+            emu.step()
+
+    try:
+        return link_measure(port, clock, speedup, modes=modes)
+    finally:
+        emu.close()
+
+
+def table(res: dict) -> list[dict]:
+    """Emulator vs SITL, one row per quantity: the values side by side, their ratio and
+    whether the emulator is within the goal (stops 20 %, stream rates 10 %)."""
+    rows = []
+
+    def add(what, sitl, emu, tol):
+        ratio = None if not sitl else round(emu / sitl, 3)
+        ok = None if ratio is None or tol is None else abs(ratio - 1.0) <= tol
+        rows.append({"what": what, "sitl": sitl, "emulator": emu, "ratio": ratio, "within": ok})
+
+    for a, b in zip(res.get("stops_sitl", []), res.get("stops_emulator", []), strict=False):
+        key = f"{a['action']} from {b['v0_mps']:g} m/s"
+        if a.get("result") not in (None, "ACCEPTED"):
+            key += f" (SITL {a['result']}: the throttle closed instead)"
+        add(f"stop time, {key} (s)", a["stop_time_s"], b["stop_time_s"], 0.20)
+        add(f"stop distance, {key} (m)", a["stop_distance_m"], b["stop_distance_m"], 0.20)
+    ls, le = res.get("link_sitl"), res.get("link_emulator")
+    if ls and le:
+        for name, st in ls["rates"].items():
+            add(f"{name} rate as asked (Hz)", st["hz"], le["rates"][name]["hz"], 0.10)
+            add(f"{name} gap SD (ms)", st["gap_ms_sd"], le["rates"][name]["gap_ms_sd"], None)
+        for name, hz in ls["default_hz"].items():
+            add(f"{name} rate before any request (Hz)", hz, le["default_hz"][name], None)
+    ss, se = res.get("steering_sitl"), res.get("steering_emulator")
+    if ss and se:
+        add("turn rate / the bicycle's, 5 deg step", ss["gain"], se["gain"], 0.10)
+        add("turn rate 63 % rise (s)", ss["rise_63_s"], se["rise_63_s"], None)
+    rs, re_ = res.get("recovery_sitl"), res.get("recovery_emulator")
+    if rs and re_:
+        add(
+            "pilot recovery: further lateral travel (m)",
+            rs["lateral_travel_m"],
+            re_["lateral_travel_m"],
+            0.20,
+        )
+        add(
+            "pilot recovery: time to turn back (s)", rs["turned_back_s"], re_["turned_back_s"], 0.20
+        )
+    for h in res.get("heading_sitl", []):
+        add(
+            f"EKF yaw - true yaw at {h['heading_deg']:g} deg, t={h['boot_s']:g} s (deg)",
+            h["ekf_yaw_minus_true_deg"],
+            0.0,
+            None,
+        )
+    return rows
+
+
 def main(argv=None) -> int:
     p = argparse.ArgumentParser(
         prog="python -m bench.sitl_calibrate", description=__doc__.split("\n")[0]
@@ -319,7 +551,11 @@ def main(argv=None) -> int:
     p.add_argument("--json", action="store_true", help="print one JSON object (the default)")
     p.add_argument("--vehicle", choices=("rover", "plane", "both"), default="both")
     p.add_argument("--speedup", type=float, default=10.0)
-    p.add_argument("--only", default="stops", help="comma list of parts (stops)")
+    p.add_argument(
+        "--only",
+        default="link,steering,heading,recovery,stops",
+        help="comma list of parts: link, steering, heading, recovery, stops (default: all)",
+    )
     args = p.parse_args(argv)
     from sim.sitl import sitl_missing_reason
     from sim.sitl_session import SitlSession
@@ -341,16 +577,28 @@ def main(argv=None) -> int:
 
                 res["recovery_sitl"] = sitl_recovery(s.gcs, STICKS[v], s.gcs.pose.yaw_rad)
                 res["recovery_emulator"] = world_recovery()
+            if "steering" in args.only:
+                from sim.sitl_sticks import STICKS
+
+                res["steering_sitl"] = sitl_steering(s.gcs, STICKS[v])
+                res["steering_emulator"] = world_steering()
             if "heading" in args.only:
                 from sim.sitl_sticks import STICKS
 
                 res["heading_sitl"] = sitl_heading(s.gcs, STICKS[v])
+            if "link" in args.only:
+                modes = (4, 4, 4) if v == "rover" else (0, 0, 0)  # the stop mode, thrice
+                res["link_sitl"] = link_measure(
+                    s.port, lambda: s.gcs.pump(0.0), args.speedup, modes=modes
+                )
+                res["link_emulator"] = emulator_link(profile, args.speedup, modes)
             if "stops" in args.only:
                 res["stops_sitl"] = sitl_stops(s, STOP_ACTIONS[v])
                 res["stops_emulator"] = [
                     world_stop(a, v0, profile) for a in STOP_ACTIONS[v] for v0 in SPEEDS
                 ]
             res["sim_per_wall"] = round((s.gcs.sim_s - s0) / (time.monotonic() - w0), 2)
+        res["table"] = table(res)
         result[v] = res
     result["wall_s"] = round(time.monotonic() - t0, 1)
     print(json.dumps(result))

@@ -1,7 +1,8 @@
 """Closed loop through real ArduPilot: the closed-loop bench's scenarios driven in SITL.
 
     python -m bench.sitl_campaign --vehicle rover|plane --scenarios N --speedup S --json
-        [--seed0 5000] [--workers 2] [--start-limit 4] [--out DIR] [--in-process]
+        [--seed0 5000] [--workers 2] [--start-limit 4] [--max-gap 1] [--out DIR]
+        [--in-process] [--rows OUT/rows.jsonl]
 
 Scenario i is bench.closed_loop's (world seed ``seed0 + i``, the same LHS draw), driven by the
 SITL driver (sim/sitl_driver.py: our perception-error model and the study's controller on the
@@ -27,6 +28,9 @@ Garwood Poisson (rates), from bench/closed_loop.py. Added here:
   true |cte| at rest, and how far the vehicle went past the point where it would have had to
   start stopping to end at the threshold (``past_stop_point_m``: > 0 = the stop began too late);
 - ``sim_per_wall``: the speed-up SITL achieved (the companion's clock assumes ``--speedup``);
+- ``scenarios_stalled_excluded``: scenarios left out because the driver fell behind SITL by
+  more than ``--max-gap`` simulated s (a starved process on a loaded machine steers on stale
+  poses: that run is not the study's vehicle any more), with their seeds;
 - ``--in-process``: bench.closed_loop on the same seeds and config, side by side, and whether
   the two agree within their intervals.
 """
@@ -118,9 +122,20 @@ def run_scenario(session, scenario, seed: int, action_arm: bool = True) -> dict:
     return row
 
 
+def _exit_on_sigterm() -> None:
+    """SIGTERM raises SystemExit, so the finally blocks close SITL and the companion."""
+    import signal
+
+    def _raise(*_):
+        raise SystemExit(143)
+
+    signal.signal(signal.SIGTERM, _raise)
+
+
 def _worker(vehicle, speedup, tasks, results, workdir) -> None:
     from sim.sitl_session import SitlSession
 
+    _exit_on_sigterm()
     session = None
     try:
         session = SitlSession(vehicle, speedup=speedup, workdir=workdir, keep=False).start()
@@ -200,13 +215,26 @@ def _onset(warnings: list, t_v: float) -> float | None:
     return onset
 
 
-def summarise(rows: list[dict], min_forecastable_s: float, profile: str, action: str) -> dict:
+def _stalled(r: dict, max_gap_s: float) -> bool:
+    arms = [a for a in (r["off"], r["on"]) if a]
+    return any(a["outcome"].get("max_step_gap_s", 0.0) > max_gap_s for a in arms)
+
+
+def summarise(
+    rows: list[dict], min_forecastable_s: float, profile: str, action: str, max_gap_s: float = 1.0
+) -> dict:
     from companion.stopping import measured_model
 
     ok = [r for r in rows if "error" not in r]
     out: dict = {"runs_failed": len(rows) - len(ok)}
     if len(ok) < len(rows):
         out["errors"] = [r["error"] for r in rows if "error" in r][:5]
+    # A starved driver (a loaded machine) steers on stale poses: such scenarios are left out
+    # and counted, never silently kept.
+    stalled = [r for r in ok if _stalled(r, max_gap_s)]
+    ok = [r for r in ok if not _stalled(r, max_gap_s)]
+    out["scenarios_stalled_excluded"] = len(stalled)
+    out["stalled_seeds"] = [r["seed"] for r in stalled]
     for req in ("cte", "he"):
         pre = prevented = at_start = warned = 0
         leads: list[float] = []
@@ -323,7 +351,15 @@ def main(argv=None) -> int:
     p.add_argument("--vehicle", choices=sorted(VEHICLE_PROFILE), default="rover")
     p.add_argument("--scenarios", type=int, default=60)
     p.add_argument("--seed0", type=int, default=5000)
-    p.add_argument("--speedup", type=float, default=10.0)
+    p.add_argument("--speedup", type=float, default=5.0)
+    p.add_argument(
+        "--max-gap",
+        type=float,
+        default=1.0,
+        metavar="S",
+        help="leave out scenarios whose driver stalled longer than S simulated s (default 1: "
+        "one control period of the study's controller)",
+    )
     p.add_argument("--workers", type=int, default=2, help="SITL instances side by side")
     p.add_argument("--start-limit", type=float, default=4.0, metavar="X")
     p.add_argument("--min-forecastable", type=float, default=10.0, metavar="S")
@@ -339,6 +375,7 @@ def main(argv=None) -> int:
     profile = VEHICLE_PROFILE[args.vehicle]
     action = DEFAULT_ACTION[AutopilotProfile(profile)].value
     t0 = time.monotonic()
+    _exit_on_sigterm()
     if args.rows:
         rows = [json.loads(x) for x in Path(args.rows).read_text().splitlines() if x.strip()]
         rows = [r for r in sorted(rows, key=lambda r: r["i"])]
@@ -355,7 +392,7 @@ def main(argv=None) -> int:
             args.vehicle, args.scenarios, args.seed0, args.speedup, args.workers, limit, out_dir,
             not args.quiet,
         )  # fmt: skip
-    res = summarise(rows, args.min_forecastable, profile, action)
+    res = summarise(rows, args.min_forecastable, profile, action, args.max_gap)
     result = {
         "bench": "sitl_campaign",
         "vehicle": args.vehicle,

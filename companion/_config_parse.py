@@ -377,6 +377,7 @@ def parse_monitor(data: Any, path: Path) -> MonitorConfig:
                 ),
                 _POS,
             ),
+            "course_min_speed_mps": (0.0, None, False),
             "gate_sigma": (1.0, 100.0, False),
             "max_rejects": (1, 1000, False),
         },

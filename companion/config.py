@@ -165,6 +165,9 @@ class FusionConfig:
     max_rejects: int = 5  # consecutive rejections -> reset to the measurement (divergence)
     coast_s: float = 2.0  # fused state valid this long after the last accepted fix
     max_cte_sd_m: float = 3.0  # covariance above this -> FUSION_DIVERGED
+    # Heading from the course over ground while faster than this (m/s; 0: yaw only): an EKF's
+    # yaw can be degrees off, a wheeled vehicle's track is not (docs/SITL.md).
+    course_min_speed_mps: float = 2.0
 
 
 @dataclass(frozen=True)

@@ -6,9 +6,13 @@ heading are measured by different sensors:
 
 - lateral: x = [cte_m, cte_rate_mps], fed by GLOBAL_POSITION_INT (position through
   geometry, velocity projected on the runway's left normal), z = [cte, cte_rate];
-- heading: x = [he_rad, he_rate_radps], fed by ATTITUDE yaw, else GLOBAL_POSITION_INT hdg,
-  else VFR_HUD heading (a lower-priority source is used only while the better one is silent,
-  because the sources are correlated and must not be double-counted).
+- heading: x = [he_rad, he_rate_radps], fed, while the vehicle rolls faster than
+  ``course_min_speed_mps``, by its course over ground (GLOBAL_POSITION_INT velocity: a taxiing
+  vehicle on its wheels does not crab, and an EKF's yaw can be degrees off: ArduRover SITL's
+  read 1-2 deg from the true yaw, its track 0.25 deg, docs/SITL.md), else by ATTITUDE yaw,
+  else GLOBAL_POSITION_INT hdg, else VFR_HUD heading (a lower-priority source is used only
+  while the better one is silent, because the sources are correlated and must not be
+  double-counted).
 
 Outliers (GPS glitches) are gated by the Mahalanobis distance of the innovation and counted;
 ``max_rejects`` consecutive rejections mean the filter, not the sensor, is wrong: it is reset to
@@ -36,9 +40,10 @@ _INIT_RATE_SD_RADPS = math.radians(10.0)
 class HeadingSource(Enum):
     """Heading sources by priority (lower value = preferred)."""
 
-    ATTITUDE = 0
-    POSITION = 1
-    HUD = 2
+    COURSE = 0  # course over ground, while moving (module docstring)
+    ATTITUDE = 1
+    POSITION = 2
+    HUD = 3
 
 
 _RANK = {src: src.value for src in HeadingSource}
@@ -258,7 +263,8 @@ class Fusion:
         )
         self._P0_lat = (rp, 0.0, 0.0, rv)  # initial covariances (p00, p01, p10, p11)
         self._P0_hdg = (rh, 0.0, 0.0, _INIT_RATE_SD_RADPS**2)
-        self._source_t: list[int | None] = [None, None, None]
+        self._source_t: list[int | None] = [None] * len(HeadingSource)
+        self._course_min_speed = cfg.course_min_speed_mps
         self._coast_ns = int(cfg.coast_s * 1e9)
         self._max_cte_var = cfg.max_cte_sd_m**2
         self.along_m = math.nan
@@ -319,6 +325,12 @@ class Fusion:
             self.along_rate_mps = s * ve_mps + c * vn_mps
             self.speed_mps = math.hypot(vn_mps, ve_mps)
             self._fix_t_ns = t_ns
+        if (
+            self._course_min_speed > 0.0
+            and out is not FixOutcome.IGNORED
+            and math.hypot(vn_mps, ve_mps) >= self._course_min_speed
+        ):
+            self.on_heading(t_ns, math.atan2(ve_mps, vn_mps), HeadingSource.COURSE)
         if heading_rad is not None:
             self.on_heading(t_ns, heading_rad, HeadingSource.POSITION)
         return out

@@ -76,6 +76,8 @@ fusion:
   max_rejects: 5              # consecutive rejections -> filter reset (fusion diverged)
   coast_s: 2.0                # fused state usable this long without an accepted fix
   max_cte_sd_m: 3.0
+  course_min_speed_mps: 2.0   # heading from the course over ground above this speed (m/s;
+                              # 0 = EKF yaw only): ArduRover's EKF yaw reads 1-2 deg off in SITL
 
 tracker:
   start_speed_mps: 1.0

@@ -164,14 +164,16 @@ def run_closed_loop(
     from mavlink_io.decode import Decoder
     from mavlink_io.profiles import profile_info
     from mavlink_io.wire import Encoder
-    from sim.emulator_telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
+    from sim.emulator_telemetry import DEFAULT_RATES_HZ, MEASURED_YAW_ERROR, TelemetryBuilder
     from sim.scenarios import sample_scenarios
     from sim.world import TaxiWorld
 
     scenario = scenario or sample_scenarios(1, seed)[0]
     world = TaxiWorld([scenario], seed=seed, indices=[0])
-    tel = TelemetryBuilder(world, config.mavlink.estimator)
     info = profile_info(config.action.profile)
+    tel = TelemetryBuilder(
+        world, config.mavlink.estimator, MEASURED_YAW_ERROR.get(info.profile.value), seed
+    )
     enc = Encoder(1, 1)
     decoder = Decoder(config.mavlink.estimator)
     core = MonitorCore(config, forecasters)

@@ -49,6 +49,7 @@ from sim.emulator_telemetry import (
     DATA_STREAMS,
     DATA_STREAMS_ALL,
     DEFAULT_RATES_HZ,
+    MEASURED_YAW_ERROR,
     TelemetryBuilder,
 )
 from sim.errors import SimError
@@ -85,7 +86,12 @@ class Emulator:
         self.info = profile_info(cfg.profile)
         scenario = cfg.scenario or sample_scenarios(1, cfg.seed)[0]
         self.world = TaxiWorld([scenario], seed=cfg.seed, indices=[0])
-        self.telemetry = TelemetryBuilder(self.world, cfg.mapping)
+        self.telemetry = TelemetryBuilder(
+            self.world,
+            cfg.mapping,
+            MEASURED_YAW_ERROR.get(self.info.profile.value) if cfg.yaw_error else None,
+            cfg.seed,
+        )
         self._tlog = TlogWriter(record, clock_us=self.telemetry.unix_us) if record else None
         self.links = [
             MavlinkLink(c, cfg.system_id, cfg.component_id, recorder=self._tlog)

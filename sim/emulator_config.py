@@ -35,6 +35,9 @@ class EmulatorConfig:
     message_interval_supported: bool = True
     # Plane refuses an unforced disarm while it thinks it is flying; None: never refuse.
     refuse_disarm_above_mps: float | None = None
+    # The autopilot's yaw as ArduPilot SITL's EKF reads it (sim/emulator_telemetry.py
+    # MEASURED_YAW_ERROR, per profile); False: the true heading.
+    yaw_error: bool = True
     system_id: int = 1
     component_id: int = 1
     mapping: EstimatorMapping = field(default_factory=EstimatorMapping)

@@ -12,6 +12,9 @@ from __future__ import annotations
 import calendar
 import math
 from collections.abc import Mapping
+from dataclasses import dataclass
+
+import numpy as np
 
 from companion.scenario import PeriodOfDay
 from mavlink_io import messages as m
@@ -64,24 +67,63 @@ def utc_start_us(period: PeriodOfDay) -> int:
     return calendar.timegm((y, mo, d, h, mi, 0)) * 1_000_000
 
 
-class TelemetryBuilder:
-    """Builds the messages of vehicle 0 of ``world`` (a sim.world.TaxiWorld)."""
+@dataclass(frozen=True)
+class YawError:
+    """The autopilot's heading error (its EKF yaw minus the true yaw), deg: ``mean_deg`` plus an
+    Ornstein-Uhlenbeck wander (``sd_deg``, ``tau_s``). It reaches ATTITUDE yaw, the
+    GLOBAL_POSITION_INT hdg and VFR_HUD heading, not the velocity (the track is true)."""
 
-    def __init__(self, world, mapping: EstimatorMapping | None = None) -> None:
+    mean_deg: float = 0.0
+    sd_deg: float = 0.0
+    tau_s: float = 150.0
+
+
+# Measured in ArduPilot SITL (bench/sitl_calibrate.py heading; docs/SITL.md): ArduRover's EKF3
+# yaw read +2.2 deg from the true yaw a minute after boot, ~+1 deg after three, -0.9 deg after
+# eight (RMS 1.1 deg over 8 min); ArduPlane's +0.37..+0.55 deg. Its GPS course: within 0.3 deg.
+MEASURED_YAW_ERROR = {
+    "ardupilot-rover": YawError(0.0, 1.1, 150.0),
+    "ardupilot-plane": YawError(0.47, 0.07, 150.0),
+}
+
+
+class TelemetryBuilder:
+    """Builds the messages of vehicle 0 of ``world`` (a sim.world.TaxiWorld). ``yaw_error``
+    (None: none) is drawn from ``yaw_seed`` alone, apart from the world's noise streams."""
+
+    def __init__(
+        self,
+        world,
+        mapping: EstimatorMapping | None = None,
+        yaw_error: YawError | None = None,
+        yaw_seed: int = 0,
+    ) -> None:
         self.world = world
         self.mapping = mapping or EstimatorMapping()
         self.utc0_us = utc_start_us(world.scenarios[0].period)
         self._prev_he = float(world.he_rad[0])
         self._prev_t = world.t_s
         self.yaw_rate = 0.0
+        self._yaw = yaw_error
+        self.yaw_error_rad = 0.0
+        if yaw_error is not None:
+            self._yaw_rng = np.random.default_rng([yaw_seed, 0x7A11])
+            self._yaw_ou = float(self._yaw_rng.standard_normal())  # stationary start
+            self.yaw_error_rad = math.radians(yaw_error.mean_deg + yaw_error.sd_deg * self._yaw_ou)
 
     def after_step(self) -> None:
-        """Update derived rates once per world step."""
+        """Update derived rates (and the heading error) once per world step."""
         w = self.world
         dt = w.t_s - self._prev_t
         if dt > 0:
             dhe = math.remainder(float(w.he_rad[0]) - self._prev_he, 2 * math.pi)
             self.yaw_rate = -dhe / dt  # clockwise positive, like the heading
+            y = self._yaw
+            if y is not None:
+                a = math.exp(-dt / y.tau_s)
+                z = float(self._yaw_rng.standard_normal())
+                self._yaw_ou = a * self._yaw_ou + math.sqrt(1.0 - a * a) * z
+                self.yaw_error_rad = math.radians(y.mean_deg + y.sd_deg * self._yaw_ou)
         self._prev_he, self._prev_t = float(w.he_rad[0]), w.t_s
 
     def boot_ms(self) -> int:
@@ -100,7 +142,9 @@ class TelemetryBuilder:
     def message(self, msg_id: int, gps_ok: bool = True) -> m.OutMessage:
         """The current value of one telemetry message."""
         w = self.world
-        lat, lon, hdg, vn, ve = self._pos()
+        lat, lon, true_hdg, vn, ve = self._pos()
+        hdg = (true_hdg + self.yaw_error_rad) % (2 * math.pi)  # the autopilot's idea of it
+        cog_cdeg = int(round(math.degrees(true_hdg) * 100)) % 36000  # GPS: the true track
         alt_mm = int(round(w.runway.elevation_m * 1000))
         hdg_cdeg = int(round(math.degrees(hdg) * 100)) % 36000
         if msg_id == MSG_GLOBAL_POSITION_INT:
@@ -138,7 +182,7 @@ class TelemetryBuilder:
                 80,
                 120,
                 int(round(v * 100)),
-                hdg_cdeg,
+                cog_cdeg,
                 14,
                 700,
             )

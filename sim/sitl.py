@@ -65,13 +65,30 @@ class VehicleSpec:
     params: tuple[tuple[str, float], ...] = ()
 
 
+# serial0's default streams off (MAV1_* per-group rates: MAVLink instance 1 is serial0; before
+# ArduPilot 4.7 these were SR0_*): the ground station asks for exactly
+# what it reads (sim/sitl_session.py). A reader that falls behind fills SITL's transmit buffer,
+# and ArduPilot then drops what does not fit, COMMAND_ACKs included (measured: ~1 run in 15
+# lost an ACK at 10x with the ~25 default 1 Hz streams on a loaded machine).
+_GCS_STREAMS_OFF = tuple(
+    (f"MAV1_{g}", 0)
+    for g in ("RAW_SENS", "EXT_STAT", "RC_CHAN", "RAW_CTRL", "POSITION", "EXTRA1", "EXTRA2")
+    + ("EXTRA3", "PARAMS", "ADSB")
+)
+
 VEHICLES: Mapping[str, VehicleSpec] = {
     "rover": VehicleSpec(
         "rover",
         "ardurover",
         "rover",
         "rover.parm",
-        (("RC1_DZ", 0), ("RC3_DZ", 0), ("ACRO_TURN_RATE", 45), ("LOG_BACKEND_TYPE", 0)),
+        (
+            ("RC1_DZ", 0),
+            ("RC3_DZ", 0),
+            ("ACRO_TURN_RATE", 45),
+            ("LOG_BACKEND_TYPE", 0),
+            *_GCS_STREAMS_OFF,
+        ),
     ),
     "plane": VehicleSpec(
         "plane",
@@ -86,6 +103,7 @@ VEHICLES: Mapping[str, VehicleSpec] = {
             ("RC4_DZ", 0),
             ("THR_FAILSAFE", 0),
             ("LOG_BACKEND_TYPE", 0),
+            *_GCS_STREAMS_OFF,
         ),
     ),
 }

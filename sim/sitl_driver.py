@@ -1,7 +1,9 @@
 """The learned component in SITL: our perception-error model and the study's controller driving
 the real ArduPilot vehicle.
 
-    python -m sim.sitl_driver --conn tcp:127.0.0.1:5760 --vehicle rover --seed0 5000 --scenarios 60 --index 4 --json
+    python -m sim.sitl_driver --conn tcp:127.0.0.1:5760 --vehicle rover --seed0 5000 \
+        --scenarios 60 --index 4 --write-config run.yaml --wait-companion 120 --json
+    companion --conn udp:14550 --config run.yaml      # meanwhile: the monitor watches the run
 
 Per taxi run (:class:`TaxiRun`, stepped on every true pose a :class:`GroundStation` hears):
 
@@ -117,8 +119,14 @@ class RunOutcome:
     ended_by: str = ""
     mean_speed_mps: float = 0.0
     sim_per_wall: float = 0.0  # achieved SITL speed-up over the run
+    # the driver's own timeliness: the longest gap (simulated s) between two of its steps once
+    # the run started (0.05 s when it keeps up), and how many gaps exceeded 0.2 s. A starved
+    # driver steers on stale poses, and the vehicle it drives is not the study's any more.
+    max_step_gap_s: float = 0.0
+    stalls: int = 0
     # intervals [start_s, end_s] of each requirement's true violation (end: the run's end if open)
     violations: dict = field(default_factory=lambda: {"cte": [], "he": []})
+    # (t, along, cte, he_deg, speed, cte_est, he_est_deg, mode, steer_deg, ekf yaw - true yaw deg)
     trace: list = field(default_factory=list, repr=False)
 
     def to_dict(self, trace: bool = False) -> dict:
@@ -228,6 +236,9 @@ class TaxiRun:
                 self._run_up(pose, he, dt)
                 return
         t = self.t
+        if self._ended_s is None and dt > 0:
+            self.out.max_step_gap_s = round(max(self.out.max_step_gap_s, dt), 3)
+            self.out.stalls += dt > 0.2
         self._advance_perception(t, cte)
         self._track(t, pose, along, cte, he)
         if self._ended_s is None and (
@@ -339,6 +350,11 @@ class TaxiRun:
                     round(math.degrees(self.he_est), 2),
                     g.mode,
                     round(math.degrees(self.steer), 2),
+                    None
+                    if g.ekf_yaw_rad is None
+                    else round(
+                        math.degrees(math.remainder(g.ekf_yaw_rad - pose.yaw_rad, 2 * math.pi)), 2
+                    ),
                 )
             )
 
@@ -383,6 +399,8 @@ def drive(gcs: GroundStation, run: TaxiRun, wall_s: float = 900.0, on_step=None)
             if time.monotonic() > end:
                 raise SimError(f"SITL run did not finish within {wall_s:g} wall s (t={run.t:.1f})")
             gcs.pump(0.02)
+            while gcs.pump(0.0):  # everything already waiting: steer on the newest pose
+                pass
             if last[0] is not None:
                 p, last[0] = last[0], None
                 run.step(p)
@@ -411,6 +429,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     p.add_argument("--start-limit", type=float, default=4.0, help="start |cte|/|he| limit (m/deg)")
     p.add_argument("--run-up", type=float, default=12.0, metavar="M", help="run-up length, m")
     p.add_argument("--write-config", metavar="OUT.yaml", help="write the run's monitor config here")
+    p.add_argument(
+        "--wait-companion",
+        type=float,
+        default=0.0,
+        metavar="S",
+        help="before driving, wait up to S wall seconds for a companion's HEARTBEAT (start it "
+        "with the written config meanwhile); 0: drive at once",
+    )
     p.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
     args = p.parse_args(argv)
     try:
@@ -426,6 +452,13 @@ def main(argv: Sequence[str] | None = None) -> int:
                 from sim.sitl_session import write_monitor_config
 
                 write_monitor_config(args.write_config, rw, args.vehicle, scenario)
+            if args.wait_companion > 0:
+                print("waiting for the companion's HEARTBEAT on serial0 ...", flush=True)
+                gcs.wait_until(
+                    lambda: any(v[0] == 18 for v in gcs.heartbeats.values()),
+                    wall_s=args.wait_companion,
+                    what="a companion HEARTBEAT",
+                )
             run = TaxiRun(gcs, STICKS[args.vehicle], scenario, args.seed0 + args.index, rw)
             start_driving(gcs, args.vehicle)
             out = drive(gcs, run)
@@ -443,6 +476,11 @@ def start_driving(gcs: GroundStation, vehicle: str) -> None:
     s = STICKS[vehicle]
     gcs.rc_override(s.channels(0.0, 0.0))
     result = gcs.set_mode(s.drive_mode)
+    if result is MavResult.TIMEOUT and gcs.mode == s.drive_mode:
+        # the HEARTBEAT shows the mode although no COMMAND_ACK reached serial0 (seen twice in
+        # ~30 runs while the companion was talking on serial1): the vehicle is where we want it
+        gcs.missed_acks += 1
+        result = MavResult.ACCEPTED
     if result is MavResult.ACCEPTED and not gcs.armed:
         result = gcs.arm(True)
     if result is not MavResult.ACCEPTED:

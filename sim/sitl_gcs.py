@@ -92,6 +92,7 @@ class GroundStation:
         # (sim_s, system, component, type, autopilot) of every HEARTBEAT heard
         self.heartbeat_log: list[tuple[float, int, int, int, int]] = []
         self.acks: list[tuple[float, int, int]] = []
+        self.missed_acks = 0  # commands whose effect was seen without their COMMAND_ACK
         self.params: dict[str, float] = {}
         self.pose: Pose | None = None
         self.velocity_ne: tuple[float, float] = (0.0, 0.0)
@@ -117,6 +118,18 @@ class GroundStation:
         self.packets += len(pkts)
         self._heartbeat()
         return len(pkts)
+
+    def drain(self, max_packets: int = 100_000) -> int:
+        """Read everything already waiting (a backlog left while nobody pumped): ArduPilot
+        drops a COMMAND_ACK that does not fit its transmit buffer, so a command must not
+        be sent into a full one."""
+        n = 0
+        while n < max_packets:
+            k = self.pump(0.0)
+            if k == 0:
+                return n
+            n += k
+        return n
 
     def _clock(self, boot_ms: int) -> None:
         if self._boot_ms is not None and boot_ms + 1000 < self._boot_ms:
@@ -236,6 +249,7 @@ class GroundStation:
         """COMMAND_LONG to the vehicle; the result of its COMMAND_ACK (TIMEOUT after
         ``attempts`` sends of ``sim_s`` simulated s each)."""
         p = tuple(float(x) for x in params) + (0.0,) * (7 - len(params))
+        self.drain()
         for attempt in range(attempts):
             n = len(self.acks)
             self.send(m.CommandLong(*self.target, int(command), attempt, p))

@@ -38,10 +38,11 @@ from sim.sitl import SitlConfig, SitlProcess
 from sim.sitl_gcs import MSG_SIMSTATE, GroundStation, SitlTimeout
 from sim.sitl_sticks import STICKS
 
-# What the driver reads on serial0, Hz of simulated time: SIMSTATE on the world's 50 ms grid;
-# the EKF's velocity (speed) and attitude (clock, EKF yaw) at the same rate.
-# HEARTBEAT at 10 Hz: the mode change the companion commands is seen within 0.1 s, not 1 s.
-GCS_RATES_HZ = {MSG_SIMSTATE: 20.0, 33: 20.0, 30: 20.0, 74: 4.0, 0: 10.0}
+# What the driver reads on serial0, Hz of simulated time, and no more (every message costs the
+# driver CPU, and a starved driver steers on stale poses): SIMSTATE on the world's 50 ms grid,
+# ATTITUDE at the same rate (its time_boot_ms is the clock), the EKF's velocity (speed) at
+# 10 Hz, HEARTBEAT at 10 Hz (the mode change the companion commands seen within 0.1 s).
+GCS_RATES_HZ = {MSG_SIMSTATE: 20.0, 30: 20.0, 33: 10.0, 0: 10.0}
 RUN_UP_M = {"rover": 12.0, "plane": 14.0}  # straight run-up from rest to 5 m/s (measured)
 PROFILE = {"rover": ("ardupilot-rover", "hold"), "plane": ("ardupilot-plane", "manual")}
 EKF_READY = "is using GPS"
@@ -265,9 +266,11 @@ class SitlSession:
         record_trace: bool = False,
         record_tlog: bool = False,
         before_run=None,
+        world=None,
     ) -> RunResult:
         """Drive one taxi run of ``scenario``/``seed``; with ``monitor`` the companion watches
-        it (``action_enabled`` False: ``--no-action``, warnings only)."""
+        it (``action_enabled`` False: ``--no-action``, warnings only). ``world``: a
+        sim.world.WorldConfig for the driver (e.g. perception failures off)."""
         from sim.sitl_driver import TaxiRun, drive, runway_for_start, start_driving
 
         g = self.gcs
@@ -307,7 +310,14 @@ class SitlSession:
             if before_run is not None:
                 before_run(self, comp)
         run = TaxiRun(
-            g, STICKS[self.vehicle], scenario, seed, runway, max_s=max_s, record_trace=record_trace
+            g,
+            STICKS[self.vehicle],
+            scenario,
+            seed,
+            runway,
+            world=world,
+            max_s=max_s,
+            record_trace=record_trace,
         )
         try:
             start_driving(g, self.vehicle)
@@ -342,9 +352,13 @@ class SitlSession:
         """Before a run: at rest with the sticks centred (the last run may still roll)."""
         g = self.gcs
         s = STICKS[self.vehicle]
-        g.rc_override(s.channels(0.0, 0.0))
+        centred = s.channels(0.0, 0.0)
+        g.rc_override(centred)
         if s.hold_mode is not None and g.mode != s.hold_mode:
             g.set_mode(s.hold_mode)
-        g.wait_until(
-            lambda: g.pose is not None and g.pose.speed_mps < 0.05, sim_s=60, what="at rest"
-        )
+
+        def at_rest() -> bool:
+            g.rc_override(centred)  # an override lapses after 3 s (RC_OVERRIDE_TIME)
+            return g.pose is not None and g.pose.speed_mps < 0.05
+
+        g.wait_until(at_rest, sim_s=90, what="at rest")

@@ -90,7 +90,9 @@ ROVER = SticksSpec(
     manual_mode=0,
     steer_channel=1,
     throttle_channel=3,
-    full_turn_rate_dps=45.0,  # ACRO_TURN_RATE (sim/sitl.py)
+    # ACRO_TURN_RATE 45 (sim/sitl.py) x 0.948: ArduRover reaches 0.948 of a turn-rate demand
+    # (bench.sitl_calibrate steering, at 5 and 10 deg/s), so the bicycle's rate is what it gets
+    full_turn_rate_dps=42.7,
     speed_stick=True,
     full_speed_mps=5.0 * 100 / 30,  # rover.parm: CRUISE_SPEED 5, CRUISE_THROTTLE 30
 )
@@ -101,7 +103,7 @@ PLANE = SticksSpec(
     manual_mode=0,
     steer_channel=4,
     throttle_channel=3,
-    full_turn_rate_dps=45.0,  # GROUND_STEER_DPS (sim/sitl.py)
+    full_turn_rate_dps=46.2,  # GROUND_STEER_DPS 45 x 1.027, measured as the rover's
     speed_stick=False,
     manual_gain=math.radians(4.02),  # measured: 1.0 deg/s at rudder 0.05 and 5 m/s, in MANUAL
 )

@@ -3,7 +3,7 @@ runs it, and our ground station + learned component on serial0 (sim/sitl_session
 
 Reusable by other SITL tests (interface in sim/sitl_session.py and /work/notes/h11.md):
 
-- ``sitl_speedup``: simulated seconds per wall second (``$COMPANION_SITL_SPEEDUP``, default 10:
+- ``sitl_speedup``: simulated seconds per wall second (``$COMPANION_SITL_SPEEDUP``, default 5:
   SITL needs ~2 % of a core per unit of speed-up, and its clock is synthetic, so a loaded
   machine slows it down instead of breaking it);
 - ``rover_session`` / ``plane_session``: one SITL instance per test module (module scope: the
@@ -40,7 +40,7 @@ def pytest_collection_modifyitems(config, items):
 
 @pytest.fixture(scope="session")
 def sitl_speedup() -> float:
-    return float(os.environ.get("COMPANION_SITL_SPEEDUP", "10"))
+    return float(os.environ.get("COMPANION_SITL_SPEEDUP", "5"))
 
 
 def _session(vehicle: str, speedup: float):

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 
 import pytest
+from _sitl_util import run_unstalled
 
 from mavlink_io.commands import MavCmd, MavResult
 from sim.sitl_gcs import SitlTimeout
@@ -29,8 +30,10 @@ def pair(rover_session):
     """(warnings-only run, action-enabled run) of the violating scenario."""
     sc = bench_scenarios(N, SEED0, 4.0)[INDEX]
     seed = SEED0 + INDEX
-    off = rover_session.run(sc, seed, monitor=True, action_enabled=False, max_s=70)
-    on = rover_session.run(sc, seed, monitor=True, action_enabled=True, max_s=70, record_tlog=True)
+    off = run_unstalled(rover_session, sc, seed, monitor=True, action_enabled=False, max_s=50)
+    on = run_unstalled(
+        rover_session, sc, seed, monitor=True, action_enabled=True, max_s=50, record_tlog=True
+    )
     return off, on
 
 

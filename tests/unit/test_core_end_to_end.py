@@ -9,7 +9,8 @@ import json
 import pytest
 from core_synth import FakeForecaster, taxi_run, violation_time_s
 
-from companion.config import ActionConfig, AutopilotProfile, StopAction, default_config
+from companion.config import ActionConfig, AutopilotProfile, FusionConfig, StopAction
+from companion.config import default_config as _default_config
 from companion.core import MonitorCore
 from companion.cyclelog import CycleLogWriter, read_cycle_log
 from companion.decisions import (
@@ -21,6 +22,13 @@ from companion.decisions import (
     Severity,
 )
 from companion.scenario import PeriodOfDay
+
+
+def default_config():
+    """The defaults with the heading from ATTITUDE yaw only: the synthetic runs (core_synth)
+    drive the heading error apart from the track, which course-over-ground fusion would follow
+    instead (companion/fusion.py)."""
+    return dataclasses.replace(_default_config(), fusion=FusionConfig(course_min_speed_mps=0.0))
 
 
 def _core(cfg=None, **kw):

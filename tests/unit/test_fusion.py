@@ -34,7 +34,7 @@ def _straight(
 
 
 def test_fused_state_follows_a_clean_track_with_left_positive_cte_and_nose_left_he():
-    f = Fusion(RW, FusionConfig())
+    f = Fusion(RW, FusionConfig(course_min_speed_mps=0.0))
     t = _straight(f, cte=2.0)
     s = f.state_at(int(t * 1e9))
     assert s.valid
@@ -121,3 +121,25 @@ def test_non_finite_or_out_of_order_fixes_are_ignored():
 def test_state_before_any_fix_is_invalid():
     s = Fusion(RW, FusionConfig()).state_at(0)
     assert not s.valid and math.isnan(s.cte_m)
+
+
+def test_while_moving_the_heading_is_the_course_over_ground_not_a_biased_yaw():
+    """An EKF yaw 2 deg off (ArduRover SITL) does not reach the fused he while the vehicle
+    rolls faster than course_min_speed_mps; at rest the yaw is all there is."""
+    import math
+
+    f = Fusion(RW, FusionConfig())
+    hd = RW.heading_rad
+    for i in range(50):
+        t = i * 100_000_000
+        lat, lon = RW.from_runway(200.0 + 0.5 * i, 0.0)
+        f.on_position(t, float(lat), float(lon), 5 * math.cos(hd), 5 * math.sin(hd), None)
+        f.on_heading(t + 1000, hd + math.radians(2.0), HeadingSource.ATTITUDE)
+    assert abs(math.degrees(f.state_at(t).he_rad)) < 0.2
+    slow = Fusion(RW, FusionConfig())
+    for i in range(50):
+        t = i * 100_000_000
+        lat, lon = RW.from_runway(200.0, 0.0)
+        slow.on_position(t, float(lat), float(lon), 0.0, 0.0, None)
+        slow.on_heading(t + 1000, hd + math.radians(2.0), HeadingSource.ATTITUDE)
+    assert math.degrees(slow.state_at(t).he_rad) == pytest.approx(-2.0, abs=0.2)
