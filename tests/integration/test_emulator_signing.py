@@ -31,7 +31,7 @@ pytestmark = [pytest.mark.integration, pytest.mark.timeout(120)]
 KEY = bytes(range(32))
 OTHER_KEY = bytes(range(100, 132))
 VIOLATING_SEED = (
-    53  # as test_live_monitor: the estimator locks onto a parallel line, |cte| >= 5 m ~44 s
+    70  # as test_live_monitor: the estimator locks onto a parallel line, |cte| >= 5 m ~36 s
 )
 HOLD = 4  # Rover custom mode
 MSG_STATUSTEXT = 253
