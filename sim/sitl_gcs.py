@@ -305,6 +305,36 @@ class GroundStation:
         self.link = _connect(self.conn, self.component, timeout_s)
         self._next_hb_sim = self._next_hb_wall = 0.0
 
+    def wait_reboot(
+        self, before: int, rates_hz: Mapping[int, float] | None = None, wall_s: float = 90.0
+    ) -> None:
+        """After a reboot command: read until the old connection goes quiet (the rebooting
+        SITL closes serial0), connect again, ask again for ``rates_hz`` (a reboot forgets
+        SET_MESSAGE_INTERVAL, and a timed message is what shows the new clock), and read until
+        time_boot_ms has gone back (``reboots`` > ``before``); a silent connection is retried."""
+        end = time.monotonic() + wall_s
+        quiet_since = time.monotonic()
+        while time.monotonic() - quiet_since < 0.5 and time.monotonic() < end:
+            try:
+                if self.pump(0.05):
+                    quiet_since = time.monotonic()
+            except SimError:
+                break  # closed: gone already
+        while self.reboots <= before:
+            if time.monotonic() >= end:
+                raise SitlTimeout(f"autopilot reboot not seen within {wall_s:g} wall s")
+            self.reconnect(timeout_s=max(1.0, end - time.monotonic()))
+            for mid, hz in (rates_hz or {30: 10.0}).items():  # unacknowledged: no clock yet
+                interval = -1.0 if hz <= 0 else 1e6 / hz
+                p = (float(mid), interval, 0.0, 0.0, 0.0, 0.0, 0.0)
+                self.send(m.CommandLong(*self.target, MavCmd.SET_MESSAGE_INTERVAL, 0, p))
+            heard = time.monotonic() + 10.0
+            while self.reboots <= before and time.monotonic() < min(heard, end):
+                try:
+                    self.pump(0.05)
+                except SimError:
+                    break
+
     def texts_from(self, component: int) -> list[Text]:
         return [t for t in self.texts if t.src_component == component]
 

@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from sim.sitl_session import (
+    GCS_RATES_HZ,
     RUN_UP_M,
     Companion,
     bench_scenarios,
@@ -116,9 +117,7 @@ def watched(sitl_session_factory_module, tmp_path_factory):
         # 2. ArduPilot reboots: a new clock, its stream rates back to its defaults
         n = len(comp.lines)
         g.command(REBOOT, (1.0,), sim_s=2.0, attempts=1)
-        time.sleep(1.0)
-        g.reconnect()
-        g.wait_until(lambda: g.reboots >= 1, wall_s=60, what="the autopilot back after reboot")
+        g.wait_reboot(before=0, rates_hz=GCS_RATES_HZ)
         prepare_vehicle(g, "rover")
         reboot_line = _wait_line(comp, "reboot", n, 5, g)
         # 3. a short taxi run after the reboot, for the monitor to forecast
