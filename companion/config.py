@@ -21,7 +21,7 @@ from typing import TYPE_CHECKING, Any
 from companion.decisions import Requirement
 from companion.errors import ConfigError
 from companion.scenario import CloudCover, PeriodOfDay
-from geometry import KMWH_04, Runway
+from geometry import KMWH_04, Centerline, Runway
 from mavlink_io.profiles import PROFILES, AutopilotProfile, StopAction
 
 if TYPE_CHECKING:  # pymavlink is imported only when a mapping is built
@@ -37,6 +37,22 @@ DEFAULT_ACTION: dict[AutopilotProfile, StopAction] = {
     AutopilotProfile.ARDUPILOT_PLANE: StopAction.MANUAL,
     AutopilotProfile.PX4: StopAction.HOLD,
 }
+
+
+def quantile_level(value: float, key: str, levels=None) -> float:
+    """``value`` when it is one of the quantile levels the forecasters give (``levels``,
+    default models.api.QUANTILES: every model trained here forecasts those); otherwise a
+    ConfigError in one line naming them. A decision on another level would find no forecast
+    to read: every requirement would be disabled without a word. One check for every decision
+    quantile (the top-level policy, a requirement's own, ``replay --quantile``)."""
+    if levels is None:
+        from models.api import QUANTILES as levels
+    for level in levels:
+        if abs(value - level) < 1e-9:
+            return level
+    raise ConfigError(
+        f"{key}: expected one of the models' quantile levels {list(levels)}, found {value!r}"
+    )
 
 
 def allowed_actions(profile: AutopilotProfile) -> tuple[StopAction, ...]:
@@ -72,6 +88,11 @@ class PolicyConfig:
     intervene_cycles: int = 1
     intervene_within_s: float = 2.0  # > 0: that quantile's breach within this time (s); 0: any
     intervene_margin: float = 0.0  # > 0: also |metric| >= threshold - margin (m / deg); 0: off
+    # Online adaptation of the decision threshold (companion/adaptation.py: conformal quantile
+    # tracking): largest change per realised step and largest offset, requirement units (m /
+    # deg). adapt_step 0: off (the live coverage of the decision quantile is still measured).
+    adapt_step: float = 0.0
+    adapt_bound: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -192,6 +213,11 @@ class MavlinkConfig:
     component_id: int = 191
     signing_key: Path | None = None
     estimator: EstimatorMapping | None = None  # None: mavlink_io defaults
+    # The autopilot we monitor and command: None learns it from the first vehicle HEARTBEAT.
+    autopilot_sysid: int | None = None
+    # After the autopilot's heartbeat has been silent for the link-lost time, follow the next
+    # vehicle heard (announced to the pilot). Off: the first one learnt stays the only target.
+    follow_new_autopilot: bool = False
 
     def estimator_mapping(self) -> EstimatorMapping:
         """The configured mapping, or mavlink_io's default one."""
@@ -204,7 +230,7 @@ class MavlinkConfig:
 
 @dataclass(frozen=True)
 class MonitorConfig:
-    runway: Runway = KMWH_04
+    runway: Centerline = KMWH_04  # a Runway, or a Track from the config's `track:` section
     cte: RequirementConfig = RequirementConfig(Requirement.CTE, model="default:cte")
     # he warns but does not intervene by default: its forecaster's precision is too low for a
     # stop (bench/policy_sweep.py: he-driven holds were 11 of 17 false interventions).
@@ -308,16 +334,24 @@ def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
         from mavlink_io.decode import EstimatorMapping
 
         est = EstimatorMapping()
+    if isinstance(rw, Runway):
+        path = {
+            "runway": {
+                "name": rw.name,
+                "threshold": {"lat_deg": rw.threshold_lat_deg, "lon_deg": rw.threshold_lon_deg},
+                "heading_deg": math.degrees(rw.heading_rad),
+                "length_m": rw.length_m,
+                "width_m": rw.width_m,
+                "elevation_m": rw.elevation_m,
+            }
+        }
+    else:
+        from companion._config_track import dump_track
+
+        path = {"track": dump_track(rw)}
     return {
         "version": 1,
-        "runway": {
-            "name": rw.name,
-            "threshold": {"lat_deg": rw.threshold_lat_deg, "lon_deg": rw.threshold_lon_deg},
-            "heading_deg": math.degrees(rw.heading_rad),
-            "length_m": rw.length_m,
-            "width_m": rw.width_m,
-            "elevation_m": rw.elevation_m,
-        },
+        **path,
         "requirements": {
             "cte": _dump_requirement(cfg, cfg.cte, "threshold_m"),
             "he": _dump_requirement(cfg, cfg.he, "threshold_deg"),
@@ -336,6 +370,8 @@ def _dump_monitor(cfg: MonitorConfig) -> dict[str, Any]:
         },
         "mavlink": {
             "component_id": cfg.mavlink.component_id,
+            "autopilot_sysid": cfg.mavlink.autopilot_sysid,
+            "follow_new_autopilot": cfg.mavlink.follow_new_autopilot,
             "signing_key": None
             if cfg.mavlink.signing_key is None
             else str(cfg.mavlink.signing_key),

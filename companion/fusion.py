@@ -4,8 +4,9 @@ Two constant-velocity Kalman filters (filterpy's equations written out in floats
 ``_Channel``), independent because lateral position and
 heading are measured by different sensors:
 
-- lateral: x = [cte_m, cte_rate_mps], fed by GLOBAL_POSITION_INT (position through
-  geometry, velocity projected on the runway's left normal), z = [cte, cte_rate];
+- lateral: x = [cte_m, cte_rate_mps], fed by GLOBAL_POSITION_INT (position through the
+  centerline's cursor, geometry/: a runway or a track, followed continuously along the path;
+  velocity projected on the left normal of the local tangent), z = [cte, cte_rate];
 - heading: x = [he_rad, he_rate_radps], fed, while the vehicle rolls faster than
   ``course_min_speed_mps``, by its course over ground (GLOBAL_POSITION_INT velocity: a taxiing
   vehicle on its wheels does not crab, and an EKF's yaw can be degrees off: ArduRover SITL's
@@ -13,6 +14,13 @@ heading are measured by different sensors:
   else GLOBAL_POSITION_INT hdg, else VFR_HUD heading (a lower-priority source is used only
   while the better one is silent, because the sources are correlated and must not be
   double-counted).
+
+Positions are fused only while the autopilot reports a 3D GPS fix (GPS_RAW_INT ``fix_type``
+>= 3, :meth:`Fusion.on_gps_fix`): before its first fix ArduPilot dead-reckons from an
+arbitrary origin (SITL sends positions a few metres from 0 N 0 E with ``fix_type`` 0), which
+is no position on the runway. Positions fused before the first GPS report turned out to be
+"no fix" are forgotten and the filter starts on the first real fix, silently: acquiring a fix
+is not a divergence. Without any GPS report (logs without GPS_RAW_INT) every position is used.
 
 Outliers (GPS glitches) are gated by the Mahalanobis distance of the innovation and counted;
 ``max_rejects`` consecutive rejections mean the filter, not the sensor, is wrong: it is reset to
@@ -30,11 +38,12 @@ import numpy as np
 
 from companion.config import FusionConfig
 from companion.decisions import FusedState
-from geometry import Runway
+from geometry import Centerline
 
 _NS = 1e-9
 _HEADING_SOURCE_TIMEOUT_NS = 1_000_000_000  # a better heading source silent this long -> next
 _INIT_RATE_SD_RADPS = math.radians(10.0)
+GPS_3D_FIX = 3  # GPS_FIX_TYPE_3D_FIX; DGPS, RTK float/fixed, static and PPP are above
 
 
 class HeadingSource(Enum):
@@ -95,6 +104,12 @@ class _Channel:
     @property
     def initialised(self) -> bool:
         return self.t_ns is not None
+
+    def forget(self) -> None:
+        """Back to uninitialised (the next measurement starts the filter); counters kept."""
+        self.t_ns = None
+        self.last_accept_ns = None
+        self.consecutive_rejects = 0
 
     def _init(self, t_ns: int, z0: float, z1: float | None, P0) -> None:
         self.x0 = z0
@@ -239,11 +254,12 @@ class _Channel:
 class Fusion:
     """Runway-frame state from position fixes and heading samples (module docstring)."""
 
-    def __init__(self, runway: Runway, cfg: FusionConfig) -> None:
+    def __init__(self, runway: Centerline, cfg: FusionConfig) -> None:
         self.runway = runway
         self.cfg = cfg
-        self._sin = math.sin(runway.heading_rad)
-        self._cos = math.cos(runway.heading_rad)
+        # The cursor follows the vehicle along the path; it holds the local tangent's heading
+        # (and its sin/cos) at the last fix. A runway's is constant.
+        self._cursor = runway.cursor()
         rp = cfg.gps_sigma_m**2
         rv = cfg.gps_vel_sigma_mps**2
         rh = math.radians(cfg.heading_sigma_deg) ** 2
@@ -273,6 +289,9 @@ class Fusion:
         self._fix_t_ns: int | None = None
         self._rx_ns: int | None = None
         self.last_outcome: FixOutcome | None = None
+        self.gps_fix: bool | None = None  # None: no GPS report heard (every position is used)
+        self.fix_acquired_ns: int | None = None  # first 3D fix after a start without one
+        self.positions_without_fix = 0
 
     # -- counters for health ------------------------------------------------------------------
     @property
@@ -303,6 +322,17 @@ class Fusion:
         return self._lat.last_accept_ns
 
     # -- inputs ---------------------------------------------------------------------------------
+    def on_gps_fix(self, t_ns: int, fix_type: int) -> None:
+        """GPS_RAW_INT's ``fix_type``: positions are fused only with a 3D fix (module doc)."""
+        fix = fix_type >= GPS_3D_FIX
+        if fix and self.gps_fix is False and self.fix_acquired_ns is None and self._rx_ns is None:
+            self.fix_acquired_ns = t_ns
+        if not fix and self.gps_fix is None and self._lat.initialised:
+            self._lat.forget()  # what was fused so far came from a receiver without a fix
+            self.along_m, self.along_rate_mps, self.speed_mps = math.nan, 0.0, math.nan
+            self._fix_t_ns = self._rx_ns = None
+        self.gps_fix = fix
+
     def on_position(
         self,
         t_ns: int,
@@ -312,9 +342,17 @@ class Fusion:
         ve_mps: float,
         heading_rad: float | None = None,
     ) -> FixOutcome:
-        """One GLOBAL_POSITION_INT. Velocities north/east in m/s; heading true, rad, or None."""
-        along, cte = self.runway.to_runway_scalar(lat_deg, lon_deg)
-        s, c = self._sin, self._cos
+        """One GLOBAL_POSITION_INT. Velocities north/east in m/s; heading true, rad, or None.
+        Ignored (and counted) while the GPS reports no 3D fix; its heading is still used."""
+        if self.gps_fix is False:
+            self.positions_without_fix += 1
+            self.last_outcome = FixOutcome.IGNORED
+            if heading_rad is not None:
+                self.on_heading(t_ns, heading_rad, HeadingSource.POSITION)
+            return FixOutcome.IGNORED
+        cur = self._cursor
+        along, cte = cur.project(lat_deg, lon_deg)
+        s, c = cur.sin_h, cur.cos_h
         # d(cte)/dt: cte = -c*e + s*n
         out = self._lat.step(t_ns, float(cte), s * vn_mps - c * ve_mps, self._P0_lat)
         self.last_outcome = out
@@ -343,7 +381,7 @@ class Fusion:
             t = source_t[better]
             if t is not None and t_ns - t < _HEADING_SOURCE_TIMEOUT_NS:
                 return FixOutcome.IGNORED
-        he = self.runway.heading_error_scalar(heading_rad)
+        he = self._cursor.heading_error(heading_rad)
         out = self._hdg.step(t_ns, he, None, self._P0_hdg, wrap=True)
         if out is not FixOutcome.IGNORED:
             source_t[rank] = t_ns
@@ -402,6 +440,8 @@ class Fusion:
         along = self.along_m
         if self._fix_t_ns is not None and t_ns > self._fix_t_ns:
             along = along + self.along_rate_mps * (t_ns - self._fix_t_ns) * _NS
+            if self.runway.closed:
+                along %= self.runway.length_m
         return FusedState(
             t_ns, valid, along, cte, cte_rate, he, he_rate, self.speed_mps, cte_var, he_var
         )

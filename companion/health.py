@@ -35,6 +35,7 @@ _TEXT: dict[HealthIssue, str] = {
     HealthIssue.FORECASTER_ERROR: "forecaster failed",
     HealthIssue.SCHEMA_MISMATCH: "model/input schema mismatch",
     HealthIssue.UTC_UNKNOWN: "no UTC time, period guessed",
+    HealthIssue.ADAPTATION_SATURATED: "alarm threshold adapted to its limit",
 }
 _ORDER = tuple(HealthIssue)  # report and alert order: the Enum's
 
@@ -57,10 +58,14 @@ class HealthInputs:
     utc_needed_unknown: bool  # a taxi run is active and UTC is unknown
     all_requirements_unusable: bool  # every enabled requirement has a mismatched model
     fused_valid: bool = True  # the fused state is still usable (coasting through a dropout)
+    # The autopilot reports no GPS fix and has had none since start (start-up, GPS acquiring):
+    # no position is expected yet, so waiting for one is not stale telemetry.
+    gps_acquiring: bool = False
     gps_rejected: int = 0
     estimator_invalid: int = 0
     fusion_resets: int = 0
     deadline_misses: int = 0
+    adaptation_saturated: tuple[str, ...] = ()  # requirement labels (companion/adaptation.py)
 
 
 class HealthMonitor:
@@ -81,7 +86,8 @@ class HealthMonitor:
     def issues(self, h: HealthInputs) -> frozenset[HealthIssue]:
         t = h.t_ns
         out: set[HealthIssue] = set()
-        if t - (h.last_fix_ns if h.last_fix_ns is not None else h.start_ns) > self._telemetry_ns:
+        last_fix = h.last_fix_ns if h.last_fix_ns is not None else h.start_ns
+        if not h.gps_acquiring and t - last_fix > self._telemetry_ns:
             out.add(HealthIssue.TELEMETRY_STALE)
         est = h.last_estimator_ns if h.last_estimator_ns is not None else h.start_ns
         if t - est > self._estimator_ns:
@@ -100,6 +106,8 @@ class HealthMonitor:
             out.add(HealthIssue.SCHEMA_MISMATCH)
         if h.utc_needed_unknown:
             out.add(HealthIssue.UTC_UNKNOWN)
+        if h.adaptation_saturated:
+            out.add(HealthIssue.ADAPTATION_SATURATED)
         return frozenset(out)
 
     def evaluate(self, h: HealthInputs, detail: dict[HealthIssue, str] | None = None):

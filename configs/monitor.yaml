@@ -36,6 +36,9 @@ policy:
   intervene_within_s: 2.0     # stopping.model constant only: its breach within this time (s);
                               # 0 = anywhere in the horizon
   intervene_margin: 0.0       # ... and |metric| >= threshold - margin (m / deg); 0 = off
+  adapt_step: 0.0             # online adaptation of the decision threshold (conformal quantile
+                              # tracking): largest change per realised step (m / deg); 0 = off
+  adapt_bound: 0.0            # ... and largest offset from the model's forecast (m / deg)
 
 action:
   profile: ardupilot-plane    # ardupilot-rover | ardupilot-plane | px4
@@ -95,6 +98,8 @@ scenario:
 mavlink:
   component_id: 191           # 191-194 (MAV_COMP_ID_ONBOARD_COMPUTER..4)
   signing_key: null           # path to a 32-byte key file for MAVLink 2 signing
+  autopilot_sysid: null       # the autopilot to monitor and command (null: the first vehicle heard)
+  follow_new_autopilot: false # true: when it is silent 3 s, follow the next vehicle heard (announced)
   estimator:
     transport: named_value_float   # named_value_float | debug_vect
     cte_name: ACT_CTE

@@ -84,7 +84,8 @@ def to_pymavlink(msg: m.OutMessage):
     if isinstance(msg, m.ParamSet):
         name = _bytes_name(msg.name)
         return cls(msg.target_system, msg.target_component, name, msg.value, msg.param_type)
-    return cls(**dataclasses.asdict(msg))
+    # Shallow (asdict deep-copies): every field is a plain number; this runs per packet sent.
+    return cls(**{f.name: getattr(msg, f.name) for f in dataclasses.fields(msg)})
 
 
 def _from_pymavlink(py) -> m.OutMessage | None:
