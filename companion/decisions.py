@@ -262,6 +262,9 @@ class CycleResult:
     extra: tuple[tuple[str, float], ...] = field(default=())
     # (requirement, companion.adaptation.TrackerState): the decision threshold's adaptation
     adaptation: tuple = field(default=())
+    # How soon before a predicted breach the action must come, from the vehicle's stopping
+    # model and speed (companion/stopping.py); None: the constant rule (intervene_within_s).
+    stop_needed_s: float | None = None
 
     def forecast(self, requirement: Requirement) -> Forecast | None:
         for f in self.forecasts:
@@ -394,4 +397,6 @@ def _cycle_to_json(r: CycleResult, include_timing: bool) -> dict:
         out["adaptation"] = {req.value: st.to_json() for req, st in r.adaptation}
     if r.extra:
         out["extra"] = {k: _num(v) for k, v in r.extra}
+    if r.stop_needed_s is not None:
+        out["stop_needed_s"] = _num(r.stop_needed_s)
     return out

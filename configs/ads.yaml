@@ -14,8 +14,11 @@ requirements:
     threshold_m: 5.0          # |cte| >= 5 m: under 0.5 m of clearance to the edge (the study's)
     model: "default:ads"      # the shipped ADS TFT (models/defaults/): h 3, cm 1, 1 s steps
     action: intervene
+    policy: {}                # the top-level policy (the built-in cte policy is the taxiing
+                              # aircraft's, chosen on its data: docs/ALARMS.md)
   he:
     enabled: false            # the study's ADS has one requirement
+    policy: {}
 
 action:
   profile: ardupilot-rover

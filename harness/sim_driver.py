@@ -6,7 +6,8 @@ The same path as live, minus the network: the world (``sim.world.TaxiWorld``, ve
 (``sim.emulator_telemetry.TelemetryBuilder``, same rates) -> MAVLink 2 bytes (``mavlink_io``
 Encoder) -> ``mavlink_io.decode.Decoder`` -> ``MonitorCore`` -> ``ActionDispatcher`` with a
 ``RecordingTransport`` whose callback plays the autopilot with the emulator's command semantics
-(sim/emulator.py ``_command``): Rover HOLD and disarm brake to a stop; Plane MANUAL hands over
+(sim/emulator.py ``_command``): Rover HOLD and disarm coast to a stop as ArduPilot's vehicles do
+(sim/stops.py); Plane MANUAL hands over
 to a simulated pilot who steers on the TRUE position after ``pilot_reaction_s``; AUTO resumes.
 COMMAND_ACKs come back one world step (50 ms) later. Time is the world's clock in int ns.
 
@@ -27,6 +28,7 @@ from companion.config import MonitorConfig
 from companion.decisions import CycleResult, Requirement
 from companion.scenario import Scenario
 from models.api import Forecaster
+from sim.stops import REFUSES_DISARM_ABOVE_MPS, coast_for
 
 _CUSTOM_MODE_FLAG, _ARMED_FLAG = 1, 128
 _MAV_STATE_ACTIVE, _MAV_STATE_STANDBY = 4, 3
@@ -115,7 +117,7 @@ class _SimAutopilot:
         self.applied_s: float | None = None
 
     def __call__(self, cmd, t_ns: int):
-        from mavlink_io.commands import MavCmd, MavResult
+        from mavlink_io.commands import ARM_FORCE_MAGIC, MavCmd, MavResult
         from mavlink_io.messages import CommandAck
 
         w, t = self.world, t_ns / 1e9
@@ -127,17 +129,22 @@ class _SimAutopilot:
             if result is MavResult.ACCEPTED and mode != self.custom_mode:
                 self.custom_mode = mode
                 if name == "HOLD":
-                    w.brake[0] = True
+                    w.begin_stop(0, coast_for(self.info.profile.value, "hold"))
                 elif name == "MANUAL":
                     self.pilot_at = t + self.reaction_s
                 elif name == "AUTO":
                     w.brake[0] = w.pilot[0] = False
         elif cmd.command == MavCmd.COMPONENT_ARM_DISARM:
             arm = cmd.params[0] >= 0.5
-            if not arm and self.armed:
-                w.brake[0] = True
-            self.armed = arm
-            result = MavResult.ACCEPTED
+            limit = REFUSES_DISARM_ABOVE_MPS.get(self.info.profile.value)
+            forced = cmd.params[1] == ARM_FORCE_MAGIC
+            if not arm and not forced and limit is not None and float(w.speed_mps[0]) > limit:
+                result = MavResult.FAILED  # ArduPlane thinks it is flying (sim/stops.py)
+            else:
+                if not arm and self.armed:
+                    w.begin_stop(0, coast_for(self.info.profile.value, "disarm"))
+                self.armed = arm
+                result = MavResult.ACCEPTED
         if result is MavResult.ACCEPTED and self.applied_s is None:
             self.applied_s = t
         return CommandAck(int(cmd.command), int(result), 1, 191)
@@ -171,16 +178,18 @@ def run_closed_loop(
     from mavlink_io.profiles import profile_info
     from mavlink_io.wire import Encoder
     from sim.ads.emulation import make_world, off_road
-    from sim.emulator_telemetry import DEFAULT_RATES_HZ, TelemetryBuilder
+    from sim.emulator_telemetry import DEFAULT_RATES_HZ, MEASURED_YAW_ERROR, TelemetryBuilder
 
     if scenario is None:
         from sim.scenarios import sample_scenarios  # scipy.stats: seconds to import
 
         scenario = sample_scenarios(1, seed)[0]
     world = make_world(scenario, seed, world_config)
-    tel = TelemetryBuilder(world, config.mavlink.estimator)
-    tel.yaw_offset_rad = math.radians(yaw_offset_deg)
     info = profile_info(config.action.profile)
+    tel = TelemetryBuilder(
+        world, config.mavlink.estimator, MEASURED_YAW_ERROR.get(info.profile.value), seed
+    )
+    tel.yaw_offset_rad = math.radians(yaw_offset_deg)
     enc = Encoder(1, 1)
     decoder = Decoder(config.mavlink.estimator)
     core = MonitorCore(config, forecasters)
@@ -312,14 +321,16 @@ def world_outcome(
     max_s: float = 400.0,
     world_config=None,
     with_departure: bool = False,
+    profile: str = "ardupilot-rover",
 ) -> tuple[float | None, float | None, float, float]:
     """The world alone with the autopilot's reaction to one accepted command at ``action_t_s``
     (simulated s, a control-cycle time), stepped exactly as :func:`run_closed_loop` steps it:
-    ``action`` "hold"/"disarm" brakes from the next step, "manual" hands over to the pilot
-    ``pilot_reaction_s`` later; None: no action. Returns (first cte violation s, first he
-    violation s, max |cte| m, duration s) and with ``with_departure`` the first departure s
-    (ADS; None: none) too. Lets a policy sweep evaluate many alarm timings without re-running
-    the monitor. ``world_config``: as :func:`run_closed_loop`'s."""
+    ``action`` "hold"/"disarm" coasts to a stop from the next step as ``profile``'s vehicle
+    does (sim/stops.py), "manual" hands over to the pilot ``pilot_reaction_s`` later; None: no
+    action. Returns (first cte violation s, first he violation s, max |cte| m, duration s) and
+    with ``with_departure`` the first departure s (ADS; None: none) too. Lets a policy sweep
+    evaluate many alarm timings without re-running the monitor. ``world_config``: as
+    :func:`run_closed_loop`'s."""
     from sim.ads.emulation import make_world, off_road
 
     world = make_world(scenario, seed, world_config)
@@ -352,7 +363,7 @@ def world_outcome(
         if not acted and int(round(t * 1e9)) >= int(round(action_t_s * 1e9)):
             acted = True
             if action in ("hold", "disarm"):
-                world.brake[0] = True
+                world.begin_stop(0, coast_for(profile, action))
             elif action == "manual":
                 pilot_at = t + pilot_reaction_s
     if with_departure:

@@ -44,6 +44,9 @@ class EmulatorConfig:
     message_interval_supported: bool = True
     # Plane refuses an unforced disarm while it thinks it is flying; None: never refuse.
     refuse_disarm_above_mps: float | None = None
+    # The autopilot's yaw as ArduPilot SITL's EKF reads it (sim/emulator_telemetry.py
+    # MEASURED_YAW_ERROR, per profile); False: the true heading.
+    yaw_error: bool = True
     system_id: int = 1
     component_id: int = 1
     mapping: EstimatorMapping = field(default_factory=EstimatorMapping)
@@ -98,6 +101,15 @@ class EmulatorSummary:
         return json.dumps(asdict(self))
 
 
+def _refuse_disarm(args) -> float | None:
+    v = getattr(args, "refuse_disarm_above", None)
+    if v is not None:
+        return v
+    from sim.stops import REFUSES_DISARM_ABOVE_MPS
+
+    return REFUSES_DISARM_ABOVE_MPS.get(args.profile)
+
+
 def config_from_args(args) -> EmulatorConfig:
     """The namespace of sim/emulator_args.py (plus ``seed``) -> EmulatorConfig."""
     faults = FaultConfig(
@@ -139,7 +151,7 @@ def config_from_args(args) -> EmulatorConfig:
         duration_s=args.duration,
         pilot_reaction_s=args.pilot_reaction,
         message_interval_supported=not args.no_message_interval,
-        refuse_disarm_above_mps=getattr(args, "refuse_disarm_above", None),
+        refuse_disarm_above_mps=_refuse_disarm(args),
         faults=faults,
         signing_key=key,
     )

@@ -28,7 +28,8 @@ road afresh). ``resets`` counts them and ``reset_now`` flags the
 cars reset by the last ``step()``. A car is ``done`` once it has covered one lap
 (``config.laps``).
 
-Overrides (the emulator's): ``brake[i] = True`` cuts the throttle and brakes to a stop with the
+Overrides (the emulator's): ``brake[i] = True`` cuts the throttle and the car coasts to a stop
+as ArduRover does (sim/stops.py, measured in SITL; ``begin_stop(i, coast)`` sets both) with the
 steering centred (Rover HOLD); ``pilot[i] = True``: a human drives, steering the ideal lane
 keeper's angle on the TRUE state (Plane MANUAL's pilot, for the emulator's semantics).
 
@@ -47,6 +48,7 @@ from geometry import Track
 from sim.ads.scenarios import AdsScenario
 from sim.ads.steering import SteeringEstimator, SteeringParams
 from sim.errors import SimError
+from sim.stops import Coast, stop_accel
 
 
 @dataclass(frozen=True)
@@ -57,7 +59,7 @@ class AdsConfig:
     estimator_period_s: float = 0.1  # Dave-2 at the camera's 10 Hz
     cruise_mps: float = 10.0
     accel_mps2: float = 2.0
-    brake_mps2: float = 4.0
+    brake_mps2: float = 4.0  # the cruise controller's deceleration limit (a HOLD coasts)
     max_steer_rate_deg_s: float = 120.0
     car_half_width_m: float = 1.0
     reset_spacing_m: float = 25.0
@@ -120,6 +122,8 @@ class AdsWorld:
         self.sa_est_rad = np.zeros(n)
         self.sa_ideal_rad = np.zeros(n)
         self.brake = np.zeros(n, bool)
+        self.coast = [Coast()] * n  # how each car stops once brake is set (sim/stops.py)
+        self._brake_t0 = np.full(n, np.nan)  # when the current stop began (NaN: none)
         self.pilot = np.zeros(n, bool)
         self.accel_cmd_mps2 = np.zeros(n)
         self.done = np.zeros(n, bool)
@@ -178,6 +182,11 @@ class AdsWorld:
         self.new_estimate = active.copy()
         self.n_estimates += active
 
+    def begin_stop(self, i: int, coast: Coast) -> None:
+        """Car ``i`` cuts its throttle and coasts as ``coast`` says (a HOLD, a disarm)."""
+        self.coast[i] = coast
+        self.brake[i] = True
+
     # -- stepping -----------------------------------------------------------------------------
     def step(self) -> None:
         cfg = self.config
@@ -191,10 +200,9 @@ class AdsWorld:
         target = np.where(self.brake & ~self.pilot, 0.0, target)
         rate = math.radians(cfg.max_steer_rate_deg_s) * dt
         steer = self.steer_rad + np.clip(target - self.steer_rad, -rate, rate)
-        accel = np.where(
-            self.brake,
-            -cfg.brake_mps2,
-            np.clip((cfg.cruise_mps - self.speed_mps) / 1.0, -cfg.brake_mps2, cfg.accel_mps2),
+        throttle = np.clip((cfg.cruise_mps - self.speed_mps) / 1.0, -cfg.brake_mps2, cfg.accel_mps2)
+        accel = stop_accel(
+            self.t_s, self.brake, self._brake_t0, self.coast, self.speed_mps, throttle
         )
         self.accel_cmd_mps2 = accel
         v0 = self.speed_mps

@@ -41,7 +41,7 @@ def test_replay_refuses_a_model_without_the_configured_level(monkeypatch):
         default_config(), he=dataclasses.replace(default_config().he, enabled=False)
     )
     with pytest.raises(
-        ConfigError, match=r"cte decision quantile .*\[0\.05, 0\.5, 0\.95\], found 0\.995"
+        ConfigError, match=r"cte decision quantile .*\[0\.05, 0\.5, 0\.95\], found 0\.975"
     ):
         load_forecasters(cfg, None)
 
