@@ -24,6 +24,7 @@ class PeakRSS:
         self._period = period_s
         self._stop = threading.Event()
         self.peak_mb = 0.0
+        self.samples = 0  # taken so far (a test can wait for the sampler instead of sleeping)
 
     def __enter__(self) -> PeakRSS:
         self._base = self._proc.memory_info().rss
@@ -35,6 +36,7 @@ class PeakRSS:
     def _sample(self) -> None:
         while not self._stop.is_set():
             self._peak = max(self._peak, self._proc.memory_info().rss)
+            self.samples += 1
             self._stop.wait(self._period)
 
     def __exit__(self, *exc) -> None:

@@ -10,10 +10,16 @@ from study.measure import PeakRSS, latency_ms, measured, model_memory_mb
 
 
 def test_peak_rss_sees_an_allocation_made_and_freed_inside():
+    # Synchronised on the sampler, not a sleep: on a loaded machine its thread may not run for
+    # a while; the block lives until two samples have been taken after it was touched.
     with PeakRSS() as peak:
         block = np.ones(64 * 2**20 // 8)  # 64 MB, touched
-        time.sleep(0.05)
+        seen = peak.samples
+        deadline = time.monotonic() + 30.0
+        while peak.samples < seen + 2 and time.monotonic() < deadline:
+            time.sleep(0.005)
         del block
+    assert peak.samples >= seen + 2, "the sampler never ran"
     assert peak.peak_mb >= 48
 
 
