@@ -47,7 +47,7 @@ from geometry import Runway, wrap_angle
 from sim.controller import steering_command_rad
 from sim.errors import SimError
 from sim.perception import NoiseSource, PerceptionModel
-from sim.sitl_gcs import GroundStation, Pose
+from sim.sitl_gcs import GroundStation, Pose, SitlTimeout
 from sim.sitl_sticks import STICKS, SpeedLoop, SticksSpec
 from sim.world import WorldConfig
 
@@ -469,25 +469,35 @@ def main(argv: Sequence[str] | None = None) -> int:
     return 0
 
 
-def start_driving(gcs: GroundStation, vehicle: str) -> None:
-    """Arm (forced: SITL's pre-arm checks are not ours to pass) and enter the drive mode."""
+def start_driving(gcs: GroundStation, vehicle: str, attempts: int = 3) -> None:
+    """Arm (forced: SITL's pre-arm checks are not ours to pass) and enter the drive mode. Tried
+    ``attempts`` times: right after a reboot ArduPilot has accepted both and then shown neither
+    on its HEARTBEAT within 5 simulated s (once in the SITL tests, not reproduced alone)."""
     from mavlink_io.commands import MavResult
 
     s = STICKS[vehicle]
-    gcs.rc_override(s.channels(0.0, 0.0))
-    result = gcs.set_mode(s.drive_mode)
-    if result is MavResult.TIMEOUT and gcs.mode == s.drive_mode:
-        # the HEARTBEAT shows the mode although no COMMAND_ACK reached serial0 (seen twice in
-        # ~30 runs while the companion was talking on serial1): the vehicle is where we want it
-        gcs.missed_acks += 1
-        result = MavResult.ACCEPTED
-    if result is MavResult.ACCEPTED and not gcs.armed:
-        result = gcs.arm(True)
-    if result is not MavResult.ACCEPTED:
-        raise SimError(f"{vehicle}: arming or drive mode {s.drive_mode} refused ({result.name})")
-    gcs.wait_until(
-        lambda: gcs.armed and gcs.mode == s.drive_mode, sim_s=5, what="armed, drive mode"
-    )
+    for attempt in range(attempts):
+        gcs.rc_override(s.channels(0.0, 0.0))
+        result = gcs.set_mode(s.drive_mode)
+        if result is MavResult.TIMEOUT and gcs.mode == s.drive_mode:
+            # the HEARTBEAT shows the mode although no COMMAND_ACK reached serial0 (seen twice
+            # in ~30 runs while the companion was talking on serial1): the vehicle is there
+            gcs.missed_acks += 1
+            result = MavResult.ACCEPTED
+        if result is MavResult.ACCEPTED and not gcs.armed:
+            result = gcs.arm(True)
+        if result is not MavResult.ACCEPTED:
+            raise SimError(
+                f"{vehicle}: arming or drive mode {s.drive_mode} refused ({result.name})"
+            )
+        try:
+            gcs.wait_until(
+                lambda: gcs.armed and gcs.mode == s.drive_mode, sim_s=5, what="armed, drive mode"
+            )
+            return
+        except SitlTimeout:
+            if attempt == attempts - 1:
+                raise
 
 
 if __name__ == "__main__":

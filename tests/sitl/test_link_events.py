@@ -151,9 +151,5 @@ def test_after_a_reboot_the_monitor_forecasts_the_next_taxi_run(watched):
     assert any("cte" in c["forecasts"] for c in late), "no forecasts after the reboot"
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="reboot detection is engineer h14b's (companion/app.py); not on main when written",
-)
 def test_the_reboot_itself_is_reported(watched):
     assert watched.reboot_line >= 0, "the companion said nothing about the reboot"

@@ -42,7 +42,9 @@ def test_gcs_on_serial0_sees_the_companion_heartbeat_and_statustext(pair):
     assert on.companion_heartbeat == (18, 8)  # MAV_TYPE_ONBOARD_CONTROLLER, AUTOPILOT_INVALID
     assert on.companion_component == 191
     texts = [t.text for t in on.gcs_texts]
-    assert any("Taxi run" in t and "started" in t for t in texts), texts
+    # Only what a pilot needs reaches the ground station: the breach, not the taxi run's start
+    # (the pilot's own doing: cycle log only, companion.actions.for_pilot).
+    assert not any("Taxi run" in t for t in texts), texts
     assert any("CTE" in t and ("breach" in t or "CRIT" in t) for t in texts), texts
 
 
