@@ -147,8 +147,12 @@ def test_after_a_reboot_the_telemetry_comes_back_at_the_rates_asked_for(watched)
 
 
 def test_after_a_reboot_the_monitor_forecasts_the_next_taxi_run(watched):
-    late = watched.cycles[-40:]
-    assert any("cte" in c["forecasts"] for c in late), "no forecasts after the reboot"
+    # The rover drives only after the reboot, so the cycles that see it moving are that run's
+    # (the run's last seconds may already be past its end: any of them, not the last few).
+    moving = [c for c in watched.cycles if (c["fused"]["speed_mps"] or 0.0) > 1.0]
+    assert moving, "the monitor never saw the rover move after the reboot"
+    why = {c["decisions"].get("cte", {}).get("no_forecast") for c in moving}
+    assert any("cte" in c["forecasts"] for c in moving), f"no forecasts after the reboot: {why}"
 
 
 def test_the_reboot_itself_is_reported(watched):
