@@ -21,6 +21,7 @@ import json
 import math
 import os
 import platform
+import sys
 import tempfile
 import time
 from pathlib import Path
@@ -113,8 +114,6 @@ def main(argv=None) -> int:
     try:
         forecasters, sources = _forecasters(args.model, args.test_forecaster)
     except ModelError as exc:
-        import sys
-
         sys.stderr.write(f"bench.replay: error: {exc}\n")
         return 2
     model_load_s = time.perf_counter() - t_load

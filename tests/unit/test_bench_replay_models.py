@@ -34,3 +34,15 @@ def test_the_analytic_forecaster_runs_only_when_asked_and_is_named():
     fc, sources = _forecasters(None, test_forecaster=True)
     assert set(sources.values()) == {"analytic trend (--test-forecaster, plumbing only)"}
     assert all(type(f).__name__ == "TrendForecaster" for f in fc.values())
+
+
+def test_a_run_prints_its_json(capsys):
+    # Rule: a benchmark that is not run is a defect; the success path once crashed on a name
+    # (sys) bound only inside the error branch, after the replay had finished.
+    import json
+
+    from bench import replay as bench_replay
+
+    assert bench_replay.main(["--json", "--repeat", "1", "--duration", "20"]) == 0
+    d = json.loads(capsys.readouterr().out)
+    assert d["imports_torch"] in (True, False)
