@@ -11,14 +11,19 @@ from study.measure import PeakRSS, latency_ms, measured, model_memory_mb
 
 def test_peak_rss_sees_an_allocation_made_and_freed_inside():
     # Synchronised on the sampler, not a sleep: on a loaded machine its thread may not run for
-    # a while; the block lives until two samples have been taken after it was touched.
+    # a while; the block lives until two samples have been taken after it was touched. The
+    # block is a fresh anonymous mapping, so its pages are new to the RSS (heap memory that an
+    # earlier test freed may still be resident, and a malloc'd block could reuse it).
+    import mmap
+
     with PeakRSS() as peak:
-        block = np.ones(64 * 2**20 // 8)  # 64 MB, touched
+        block = mmap.mmap(-1, 64 * 2**20)
+        np.frombuffer(block, dtype=np.uint8)[:] = 1  # 64 MB, every page touched
         seen = peak.samples
         deadline = time.monotonic() + 30.0
         while peak.samples < seen + 2 and time.monotonic() < deadline:
             time.sleep(0.005)
-        del block
+        block.close()
     assert peak.samples >= seen + 2, "the sampler never ran"
     assert peak.peak_mb >= 48
 
