@@ -148,8 +148,9 @@ def evaluate(
     start_limit: float | None = None,
     full: bool = False,
     recordings: list | None = None,
+    only_seeds: set[int] | None = None,
 ):
-    """Both arms over ``n`` scenarios. The enabled arm is, per scenario with an action
+    """Both arms over ``n`` scenarios (``only_seeds``: just those of the same draw). The enabled arm is, per scenario with an action
     request, either re-simulated with the monitor in the loop (``full``) or the world replayed
     with the autopilot's reaction to the first request (``sim_driver.world_outcome``: the same
     stepping, tested equal). ``recordings`` (a list) receives the policy inputs per scenario
@@ -167,6 +168,8 @@ def evaluate(
     action = cfg.action.action.value
     for i in it:
         seed = seed0 + i
+        if only_seeds is not None and seed not in only_seeds:
+            continue
         off, policy_rows = record(seed, scen[i], cfg, forecasters)
         if recordings is not None:
             recordings.append((seed, scen[i], off, policy_rows))

@@ -4,6 +4,15 @@
         [--seed0 5000] [--workers 2] [--start-limit 4] [--max-gap 1] [--out DIR]
         [--in-process] [--rows OUT/rows.jsonl]
 
+Online adaptation (companion/adaptation.py) is carried from scenario to scenario on each SITL
+instance (both arms of a scenario start from the previous warnings-only arm's state), as a
+companion that stays up across taxi runs keeps it; ``--no-carry-adaptation``: afresh each run.
+
+``--rows`` summarises an earlier campaign's rows (one per scenario, written as each ends, so a
+campaign cut short keeps what it ran); give it that campaign's ``--scenarios``: the LHS draw
+depends on its size, and ``--in-process`` then runs bench.closed_loop on the same draw,
+restricted to the scenarios SITL completed.
+
 Scenario i is bench.closed_loop's (world seed ``seed0 + i``, the same LHS draw), driven by the
 SITL driver (sim/sitl_driver.py: our perception-error model and the study's controller on the
 real vehicle) with the companion started as a user starts it, on the vehicle's default action
@@ -113,13 +122,28 @@ def _arm_row(r) -> dict:
     }
 
 
-def run_scenario(session, scenario, seed: int, action_arm: bool = True) -> dict:
-    off = session.run(scenario, seed, monitor=True, action_enabled=False)
-    row = {"seed": seed, "off": _arm_row(off), "on": None}
+def run_scenario(
+    session, scenario, seed: int, action_arm: bool = True, adaptation_from=None
+) -> tuple[dict, Path | None]:
+    """Both arms of one scenario; both start from ``adaptation_from`` (the online adaptation
+    state of the worker's previous warnings-only arm, None: afresh). Returns the row and this
+    scenario's warnings-only adaptation state, for the next one."""
+    off = session.run(
+        scenario, seed, monitor=True, action_enabled=False, adaptation_from=adaptation_from
+    )
+    row = {
+        "seed": seed,
+        "off": _arm_row(off),
+        "on": None,
+        "adaptation_carried": bool(adaptation_from),
+    }
     if action_arm and row["off"]["requests"]:
-        on = session.run(scenario, seed, monitor=True, action_enabled=True)
+        on = session.run(
+            scenario, seed, monitor=True, action_enabled=True, adaptation_from=adaptation_from
+        )
         row["on"] = _arm_row(on)
-    return row
+    state = off.cycles.with_name("cycles.adaptation.json") if off.cycles is not None else None
+    return row, state if state is not None and state.exists() else None
 
 
 def _exit_on_sigterm() -> None:
@@ -132,11 +156,12 @@ def _exit_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _raise)
 
 
-def _worker(vehicle, speedup, tasks, results, workdir) -> None:
+def _worker(vehicle, speedup, tasks, results, workdir, carry: bool = True) -> None:
     from sim.sitl_session import SitlSession
 
     _exit_on_sigterm()
     session = None
+    state = None  # the online adaptation, carried from scenario to scenario (``carry``)
     try:
         session = SitlSession(vehicle, speedup=speedup, workdir=workdir, keep=False).start()
         while True:
@@ -145,7 +170,9 @@ def _worker(vehicle, speedup, tasks, results, workdir) -> None:
                 break
             i, scenario, seed = task
             try:
-                results.put((i, run_scenario(session, scenario, seed)))
+                row, new_state = run_scenario(session, scenario, seed, adaptation_from=state)
+                state = new_state if carry else None
+                results.put((i, row))
             except Exception as exc:  # one failed run must not sink the campaign
                 results.put((i, {"seed": seed, "error": f"{type(exc).__name__}: {exc}",
                                  "trace": traceback.format_exc()[-2000:]}))  # fmt: skip
@@ -156,7 +183,9 @@ def _worker(vehicle, speedup, tasks, results, workdir) -> None:
             session.close()
 
 
-def run_campaign(vehicle, n, seed0, speedup, workers, start_limit, out_dir, progress=True):
+def run_campaign(
+    vehicle, n, seed0, speedup, workers, start_limit, out_dir, progress=True, carry=True
+):
     from sim.sitl_session import bench_scenarios
 
     scen = bench_scenarios(n, seed0, start_limit)
@@ -169,7 +198,14 @@ def run_campaign(vehicle, n, seed0, speedup, workers, start_limit, out_dir, prog
     procs = [
         ctx.Process(
             target=_worker,
-            args=(vehicle, speedup, tasks, results, str(out_dir / f"w{k}") if out_dir else None),
+            args=(
+                vehicle,
+                speedup,
+                tasks,
+                results,
+                str(out_dir / f"w{k}") if out_dir else None,
+                carry,
+            ),  # fmt: skip
             daemon=False,
         )
         for k in range(workers)
@@ -366,6 +402,12 @@ def main(argv=None) -> int:
     p.add_argument("--out", default=None, help="keep per-run rows (rows.jsonl) and logs here")
     p.add_argument("--in-process", action="store_true", help="also bench.closed_loop, same seeds")
     p.add_argument("--rows", default=None, help="summarise an earlier --out's rows.jsonl instead")
+    p.add_argument(
+        "--no-carry-adaptation",
+        action="store_true",
+        help="every run's companion adapts afresh (default: each SITL instance's companion "
+        "continues the online adaptation of its previous scenario, as one that stays up does)",
+    )
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     from companion.config import DEFAULT_ACTION
@@ -390,7 +432,7 @@ def main(argv=None) -> int:
         limit = args.start_limit or None
         rows = run_campaign(
             args.vehicle, args.scenarios, args.seed0, args.speedup, args.workers, limit, out_dir,
-            not args.quiet,
+            not args.quiet, not args.no_carry_adaptation,
         )  # fmt: skip
     res = summarise(rows, args.min_forecastable, profile, action, args.max_gap)
     result = {
@@ -399,10 +441,13 @@ def main(argv=None) -> int:
         "profile": profile,
         "action": action,
         "scenarios": len(rows),
-        "seeds": [args.seed0, args.seed0 + len(rows) - 1],
+        # the LHS draw's size (a campaign cut short ran only some of its scenarios: --rows)
+        "scenarios_drawn": max(args.scenarios, len(rows)),
+        "seeds": [min(r["seed"] for r in rows), max(r["seed"] for r in rows)] if rows else None,
         "start_limit": args.start_limit or None,
         "speedup": args.speedup,
         "workers": args.workers,
+        "adaptation_carried": any(r.get("adaptation_carried") for r in rows),
         **res,
     }
     cte, fph = res["cte"]["share_prevented"], res["nominal"]["false_interventions_per_hour"]
@@ -414,21 +459,26 @@ def main(argv=None) -> int:
         "nominal_hours_ge_2": res["nominal"]["taxi_hours"] >= 2.0,
     }
     if args.in_process:
-        result["in_process"] = _in_process(args, len(rows), profile, res)
+        done = {r["seed"] for r in rows if "error" not in r and not _stalled(r, args.max_gap)}
+        result["in_process"] = _in_process(args, max(args.scenarios, len(rows)), done, profile, res)
     result["wall_s"] = round(time.monotonic() - t0, 1)
     print(json.dumps(result))
     return 0
 
 
-def _in_process(args, n, profile, sitl) -> dict:
+def _in_process(args, n, seeds, profile, sitl) -> dict:
+    """bench.closed_loop on the scenarios SITL ran (and did not leave out): the LHS draw of
+    ``n`` (the campaign's ``--scenarios``: the draw depends on its size), restricted to
+    ``seeds``."""
     import argparse as _a
 
     from bench.closed_loop import bench_setup, evaluate
 
     cfg, fc, names = bench_setup(_a.Namespace(config=None, profile=profile, test_forecaster=False))
     res = evaluate(
-        n, args.seed0, cfg, fc, args.min_forecastable, not args.quiet, args.start_limit or None
-    )
+        n, args.seed0, cfg, fc, args.min_forecastable, not args.quiet, args.start_limit or None,
+        only_seeds=seeds,
+    )  # fmt: skip
     out = {
         "cte": {k: res["cte"][k] for k in ("violations_preventable", "prevented", "share_prevented", "share_prevented_ci95", "median_lead_time_s")},
         "nominal": {k: res["nominal"][k] for k in ("scenarios", "taxi_hours", "false_interventions", "false_interventions_per_hour", "false_interventions_per_hour_ci95")},

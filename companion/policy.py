@@ -17,7 +17,8 @@ Forecast says so). Then, per requirement:
   time at the current speed + one control period), or, without a stopping model, within
   ``intervene_within_s`` when > 0 (the old constant rule), for ``intervene_cycles``
   consecutive warned cycles (the q=0.995 warning stays early and sensitive; the action waits
-  for agreement); with
+  for agreement). That quantile's path carries the decision quantile's online-adaptation
+  offsets (companion/adaptation.py), so a world that runs above the model moves both; with
   ``intervene_margin`` > 0 also the current |metric| within that margin of the threshold
   (requirement units). An actual violation escalates regardless;
 - hysteresis: INFO "clear" only after ``hysteresis_cycles`` consecutive non-predicted cycles;
@@ -54,6 +55,19 @@ def _q_label(q: float) -> str:
 
 def _when(ttb: float | None) -> str:
     return "now" if ttb is None else f"in {ttb:g}s"
+
+
+def _adaptation_offsets(f: Forecast) -> np.ndarray | float:
+    """What online adaptation added to the decision quantile this cycle, per step
+    (``f.tail`` minus the model's own column; 0 without adaptation). The intervention quantile
+    carries the same offsets: where this world's metric runs above the model's forecasts (the
+    adaptation's evidence), the stop must come earlier too. Measured in ArduPilot SITL: the
+    shipped cte model's raw q0.95 covered 64 % of the realised 1 s steps, and an intervention
+    gated on it came too late for the coast (docs/SITL.md)."""
+    for j, lv in enumerate(f.levels):
+        if abs(lv - f.q) < 1e-9:
+            return f.tail - f.quantiles[:, j]
+    return 0.0
 
 
 def warning_text(req: Requirement, f: Forecast) -> str:
@@ -146,11 +160,12 @@ class RequirementPolicy:
             return True
         for i, lv in enumerate(f.levels):
             if abs(lv - q) < 1e-9:
-                hit = np.flatnonzero(f.quantiles[:, i] >= 0.0)
+                path = f.quantiles[:, i] + _adaptation_offsets(f)
+                hit = np.flatnonzero(path >= 0.0)
                 if hit.size == 0:
                     return False
                 if self._needed_s is not None:  # the vehicle's stop decides
-                    t_b = breach_time_s(f.quantiles[:, i], f.dt_s, self._y0)
+                    t_b = breach_time_s(path, f.dt_s, self._y0)
                     return t_b is not None and t_b <= self._needed_s + 1e-9
                 within = self.cfg.intervene_within_s
                 return within <= 0.0 or (hit[0] + 1) * f.dt_s <= within + 1e-9

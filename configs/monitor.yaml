@@ -48,6 +48,10 @@ action:
   profile: ardupilot-plane    # ardupilot-rover | ardupilot-plane | px4
   action: manual              # rover/px4: hold | disarm | warn; plane: manual | disarm | warn
                               # (warn = warn-only: alerts, no command)
+                              # Plane default MANUAL, from ArduPlane SITL (plane-steering,
+                              # docs/SITL.md): a pilot 1 s late turns it back within ~0.45 m
+                              # more lateral travel; disarm cannot steer (15.7 m straight on
+                              # from 5 m/s) and is refused while moving unless forced.
 
 # How the vehicle stops after the action (companion/stopping.py): the intervention quantile's
 # breach (interpolated) must come no sooner than latency + the stop's equivalent time (travel

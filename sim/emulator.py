@@ -6,7 +6,8 @@
 
 As the autopilot (system 1, component 1) it sends HEARTBEAT (type and custom_mode per profile,
 armed flag) at 1 Hz, GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, GPS_RAW_INT, SYSTEM_TIME and
-EKF_STATUS_REPORT at 2-10 Hz (changed by SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM), and the
+EKF_STATUS_REPORT at 1 Hz until asked (ArduPilot SITL's serial1 defaults; then the rates
+SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM ask for), and the
 estimator's outputs as NAMED_VALUE_FLOAT at the control rate. It answers COMMAND_LONG with
 COMMAND_ACK: DO_SET_MODE (Rover HOLD coasts to a stop as ArduRover does, sim/stops.py; MANUAL
 hands over to a simulated pilot
@@ -15,7 +16,7 @@ throttle cut, the vehicle coasts to a stop). STATUSTEXT it receives is reassembl
 (``received_texts``) and forwarded, with every other received packet, to the other links.
 Simulated time runs at ``speedup`` x wall clock; ``time_boot_ms`` follows simulated time.
 Link faults: ``link_losses`` (nothing sent or received) and ``reboots`` (silent for a while,
-then time_boot_ms and sequence numbers restart and the stream rates are back to the defaults).
+then time_boot_ms and sequence numbers restart and the stream rates are back to 1 Hz).
 ``next_run`` starts another taxi run on the same autopilot (bench.soak: runs back to back), and
 ``link_factory`` lets the links be in-process ones (mavlink_io/memlink.py, harness/loopback.py).
 With a signing key it signs all it sends and drops (and counts) what is not correctly signed
@@ -56,6 +57,7 @@ from sim.emulator_telemetry import (
     DATA_STREAMS_ALL,
     DEFAULT_RATES_HZ,
     MEASURED_YAW_ERROR,
+    UNREQUESTED_HZ,
     TelemetryBuilder,
 )
 from sim.errors import SimError
@@ -110,9 +112,9 @@ class Emulator:
         self.on_event = on_event
         self.custom_mode = self.info.mode("AUTO")
         self.armed = True
-        self.intervals_s: dict[int, float | None] = {
-            k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()
-        }
+        self.intervals_s: dict[int, float | None] = dict.fromkeys(
+            DEFAULT_RATES_HZ, 1.0 / UNREQUESTED_HZ
+        )
         self._next_due: dict[int, float] = dict.fromkeys(self.intervals_s, 0.0)
         self._next_heartbeat = 0.0
         self._pilot_at: float | None = None
@@ -189,7 +191,7 @@ class Emulator:
             sign_encoder(self._enc, cfg.signing_key)
         for mid in self.intervals_s:
             on = f.streams_after_reboot
-            self.intervals_s[mid] = 1.0 / DEFAULT_RATES_HZ[mid] if on else None
+            self.intervals_s[mid] = 1.0 / UNREQUESTED_HZ if on else None
             self._next_due[mid] = self._silent_until
         self._next_heartbeat = self._silent_until
         self._event("reboot", f"silent for {f.reboot_s:g} s")

@@ -267,10 +267,14 @@ class SitlSession:
         record_tlog: bool = False,
         before_run=None,
         world=None,
+        adaptation_from: Path | None = None,
     ) -> RunResult:
         """Drive one taxi run of ``scenario``/``seed``; with ``monitor`` the companion watches
         it (``action_enabled`` False: ``--no-action``, warnings only). ``world``: a
-        sim.world.WorldConfig for the driver (e.g. perception failures off)."""
+        sim.world.WorldConfig for the driver (e.g. perception failures off).
+        ``adaptation_from``: an earlier run's adaptation state (its ``cycles.adaptation.json``),
+        which this run's companion continues from, as a companion that stays up across taxi
+        runs (or restarts beside its log) does."""
         from sim.sitl_driver import TaxiRun, drive, runway_for_start, start_driving
 
         g = self.gcs
@@ -288,6 +292,8 @@ class SitlSession:
         comp = None
         n_texts = len(g.texts)
         hb_before = len(g.heartbeat_log)
+        if monitor and adaptation_from is not None and Path(adaptation_from).exists():
+            shutil.copyfile(adaptation_from, out / "cycles.adaptation.json")
         if monitor:
             args = (
                 (*companion_args, "--record", str(out / "run.tlog"))

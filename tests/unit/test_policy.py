@@ -197,3 +197,34 @@ def test_default_intervention_needs_the_q95_breach_within_2s():
     assert [a.severity for a in alerts] == [Severity.WARNING] and actions == []
     _, act = p.step(15 * NS, _fc([-1.0, 0.5, 0.9], t=15 * NS), _m(), None)[1:]
     assert len(act) == 1
+
+
+def _adapted(tail: list[float], offsets: list[float], t=0) -> Forecast:
+    """``_fc(tail)`` whose decision column (q0.995) carries online-adaptation ``offsets``."""
+    f = _fc(tail, t=t)
+    adapted = f.tail + np.asarray(offsets)
+    hit = np.flatnonzero(adapted >= 0)
+    ttb = float(hit[0] + 1) if hit.size else None
+    return Forecast(
+        f.requirement, t, f.dt_s, f.levels, f.quantiles, f.q, adapted, float(adapted.max()),
+        bool(hit.size), ttb, 0,
+    )  # fmt: skip
+
+
+def test_the_intervention_quantile_carries_the_adaptation_offsets():
+    # Rule: where online adaptation has learnt that this world runs above the model (the
+    # decision column shifted up), the intervention quantile's path is shifted by the same
+    # offsets, so the stop comes as much earlier as the warning does (SITL: the raw q0.95
+    # was overconfident and the HOLD came too late for the coast).
+    cfg = PolicyConfig(
+        debounce_cycles=1, escalate_after_s=0.0, intervene_quantile=0.5, intervene_within_s=0.0
+    )
+    p = RequirementPolicy(Requirement.CTE, cfg, act=True)
+    _, actions, _ = _drive(p, [WEAK] * 5)  # the raw median (WEAK - 0.5) never breaches
+    assert actions == []
+    p = RequirementPolicy(Requirement.CTE, cfg, act=True)
+    _, act = p.step(0, _adapted(WEAK, [0.0, 0.0, 0.5]), _m(), None)[1:]
+    assert len(act) == 1  # median + 0.5 at 3 s: 0.1 - 0.5 + 0.5 >= 0
+    p = RequirementPolicy(Requirement.CTE, cfg, act=True)
+    _, act = p.step(0, _adapted(WEAK, [0.0, 0.0, 0.3]), _m(), None)[1:]
+    assert act == ()  # offsets too small to reach the threshold: still held back
