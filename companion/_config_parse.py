@@ -306,6 +306,7 @@ def _stopping(s: _Section) -> StoppingConfig:
         opt["tau_s"],
         opt["decel_mps2"],
         s.number("latency_s", d.latency_s, lo=0.0),
+        s.number("margin_s", d.margin_s, lo=0.0),
         s.boolean("learn", d.learn),
         s.number("prior_stops", d.prior_stops, lo=0.0, lo_open=True),
     )

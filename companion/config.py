@@ -133,6 +133,7 @@ class StoppingConfig:
     tau_s: float | None = None
     decel_mps2: float | None = None
     latency_s: float = 0.1
+    margin_s: float = 1.0  # extra time before the breach (companion/stopping.py, docs/SITL.md)
     learn: bool = True  # refine the model from the stops the monitor observes
     prior_stops: float = 3.0  # weight of the configured model against observed stops
 
@@ -147,7 +148,7 @@ class StoppingConfig:
         base = measured_model(profile.value, action.value) or StopModel()
         if self.model != "measured":
             base = replace(base, kind=StopKind(self.model))
-        kw = {"latency_s": self.latency_s}
+        kw = {"latency_s": self.latency_s, "margin_s": self.margin_s}
         for key, name in (("dead_s", "dead_time_s"), ("tau_s", "tau_s")):
             if getattr(self, name) is not None:
                 kw[key] = getattr(self, name)

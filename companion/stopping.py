@@ -6,7 +6,7 @@ over in MANUAL needs a second to react and more to turn back (measured in ArduPi
 ``python -m bench.sitl_calibrate``, docs/SITL.md). So the intervention rule compares the
 forecast's breach time at the intervention quantile with the time the vehicle needs:
 
-    act when  breach_time_s  <=  needed_s = latency_s + equivalent_time_s(v) + period_s
+    act when  breach_time_s  <=  needed_s = latency_s + equivalent_time_s(v) + period_s + margin_s
 
 - ``breach_time_s``: when the quantile's path first reaches the threshold (y >= 0), linearly
   interpolated between the forecast steps, starting from the current metric at t = 0 (the
@@ -19,7 +19,11 @@ forecast's breach time at the intervention quantile with the time the vehicle ne
   exponential); brake at a: T_eq = dead + v / (2a); pilot (MANUAL): reaction + recovery;
 - ``latency_s``: command to autopilot (SITL: COMMAND_ACK within one 20 ms loop);
 - ``period_s``: one control period: the next chance to act comes one cycle later, so acting
-  then must still be soon enough.
+  then must still be soon enough;
+- ``margin_s``: what the straight-stop model leaves out (the heading still turning toward the
+  edge while the vehicle slows, the forecast's own error in the breach time). In ArduPilot
+  SITL without it, the HOLD came 2-3 s before the breach and the rover still crossed 5 m by
+  0.01-0.7 m in a third of the runs (docs/SITL.md): default 1 s.
 
 ``StopModel(kind="constant")`` is the old rule (the breach within ``within_s``, the forecast's
 own 1 s steps, no interpolation): the degenerate case.
@@ -57,6 +61,7 @@ class StopModel:
     decel_mps2: float = 0.0  # brake
     latency_s: float = 0.1  # command to autopilot
     within_s: float = 2.0  # constant kind only
+    margin_s: float = 0.0  # extra time for what the model leaves out (config stopping.margin_s)
 
     def equivalent_time_s(self, speed_mps: float) -> float:
         """The stop's travel divided by the speed at the command (module doc)."""
@@ -70,7 +75,7 @@ class StopModel:
         """How soon before the breach the action must be decided (module doc)."""
         if self.kind is StopKind.CONSTANT:
             return self.within_s
-        return self.latency_s + self.equivalent_time_s(speed_mps) + period_s
+        return self.latency_s + self.equivalent_time_s(speed_mps) + period_s + self.margin_s
 
 
 # Measured in ArduPilot SITL 4.8.0-dev (bench/sitl_calibrate.py, docs/SITL.md), from 3-6 m/s:

@@ -64,6 +64,9 @@ stopping:
   tau_s: null                 # coast: speed time constant; pilot: recovery equivalent time (s)
   decel_mps2: null            # brake: constant deceleration (required for brake)
   latency_s: 0.1              # command to autopilot (s)
+  margin_s: 1.0               # extra time for what the model leaves out: the heading still
+                              # turning toward the edge while it slows, the forecast's error
+                              # (SITL: without it a third of the HOLDs ended 0.01-0.7 m past)
   learn: true                 # refine tau from the stops the monitor observes
   prior_stops: 3.0            # weight of the configured model against the observed stops
 

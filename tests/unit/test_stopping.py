@@ -89,6 +89,28 @@ def test_config_builds_the_measured_model_and_constant_means_the_old_rule():
     )
 
 
+def test_the_margin_adds_to_the_time_the_stop_needs():
+    # Rule: needed = latency + the stop's equivalent time + one control period + margin_s
+    # (the margin: what the straight-stop model leaves out; 1 s by default, from SITL).
+    m = StopModel(StopKind.COAST, dead_s=0.2, tau_s=1.9, latency_s=0.1)
+    assert m.needed_s(5.0, 1.0) == pytest.approx(3.2)
+    hold = StoppingConfig().stop_model(AutopilotProfile.ARDUPILOT_ROVER, StopAction.HOLD)
+    bare = StoppingConfig(margin_s=0.0).stop_model(
+        AutopilotProfile.ARDUPILOT_ROVER, StopAction.HOLD
+    )
+    assert hold.margin_s == 1.0
+    assert hold.needed_s(5.0, 1.0) == pytest.approx(bare.needed_s(5.0, 1.0) + 1.0)
+
+
+def test_a_negative_margin_is_a_config_error(tmp_path):
+    from companion.config import ConfigError, load_config
+
+    p = tmp_path / "m.yaml"
+    p.write_text("version: 1\nstopping: {margin_s: -1}\n")
+    with pytest.raises(ConfigError, match="margin_s"):
+        load_config(p)
+
+
 def _forecast(q95_path, q=0.995):
     h = len(q95_path)
     qs = np.zeros((h, len(QUANTILES)))
