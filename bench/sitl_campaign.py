@@ -123,14 +123,15 @@ def _arm_row(r) -> dict:
 
 
 def run_scenario(
-    session, scenario, seed: int, action_arm: bool = True, adaptation_from=None
+    session, scenario, seed: int, action_arm: bool = True, adaptation_from=None, extra=None
 ) -> tuple[dict, Path | None]:
     """Both arms of one scenario; both start from ``adaptation_from`` (the online adaptation
     state of the worker's previous warnings-only arm, None: afresh). Returns the row and this
     scenario's warnings-only adaptation state, for the next one."""
     off = session.run(
-        scenario, seed, monitor=True, action_enabled=False, adaptation_from=adaptation_from
-    )
+        scenario, seed, monitor=True, action_enabled=False, adaptation_from=adaptation_from,
+        config_extra=extra,
+    )  # fmt: skip
     row = {
         "seed": seed,
         "off": _arm_row(off),
@@ -139,8 +140,9 @@ def run_scenario(
     }
     if action_arm and row["off"]["requests"]:
         on = session.run(
-            scenario, seed, monitor=True, action_enabled=True, adaptation_from=adaptation_from
-        )
+            scenario, seed, monitor=True, action_enabled=True, adaptation_from=adaptation_from,
+            config_extra=extra,
+        )  # fmt: skip
         row["on"] = _arm_row(on)
     state = off.cycles.with_name("cycles.adaptation.json") if off.cycles is not None else None
     return row, state if state is not None and state.exists() else None
@@ -156,7 +158,7 @@ def _exit_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _raise)
 
 
-def _worker(vehicle, speedup, tasks, results, workdir, carry: bool = True) -> None:
+def _worker(vehicle, speedup, tasks, results, workdir, carry: bool = True, extra=None) -> None:
     from sim.sitl_session import SitlSession
 
     _exit_on_sigterm()
@@ -170,7 +172,9 @@ def _worker(vehicle, speedup, tasks, results, workdir, carry: bool = True) -> No
                 break
             i, scenario, seed = task
             try:
-                row, new_state = run_scenario(session, scenario, seed, adaptation_from=state)
+                row, new_state = run_scenario(
+                    session, scenario, seed, adaptation_from=state, extra=extra
+                )
                 state = new_state if carry else None
                 results.put((i, row))
             except Exception as exc:  # one failed run must not sink the campaign
@@ -184,8 +188,9 @@ def _worker(vehicle, speedup, tasks, results, workdir, carry: bool = True) -> No
 
 
 def run_campaign(
-    vehicle, n, seed0, speedup, workers, start_limit, out_dir, progress=True, carry=True
-):
+    vehicle, n, seed0, speedup, workers, start_limit, out_dir, progress=True, carry=True,
+    extra=None,
+):  # fmt: skip
     from sim.sitl_session import bench_scenarios
 
     scen = bench_scenarios(n, seed0, start_limit)
@@ -205,6 +210,7 @@ def run_campaign(
                 results,
                 str(out_dir / f"w{k}") if out_dir else None,
                 carry,
+                extra,
             ),  # fmt: skip
             daemon=False,
         )
@@ -408,6 +414,13 @@ def main(argv=None) -> int:
         help="every run's companion adapts afresh (default: each SITL instance's companion "
         "continues the online adaptation of its previous scenario, as one that stays up does)",
     )
+    p.add_argument(
+        "--config-extra",
+        default=None,
+        metavar="JSON",
+        help='monitor.yaml sections merged over the defaults, e.g. \'{"policy": '
+        '{"intervene_quantile": 0.995}}\' (reported in the JSON)',
+    )
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
     from companion.config import DEFAULT_ACTION
@@ -418,6 +431,11 @@ def main(argv=None) -> int:
     action = DEFAULT_ACTION[AutopilotProfile(profile)].value
     t0 = time.monotonic()
     _exit_on_sigterm()
+    try:
+        extra = json.loads(args.config_extra) if args.config_extra else None
+    except json.JSONDecodeError as exc:
+        sys.stderr.write(f"bench.sitl_campaign: --config-extra: not JSON: {exc}\n")
+        return 2
     if args.rows:
         rows = [json.loads(x) for x in Path(args.rows).read_text().splitlines() if x.strip()]
         rows = [r for r in sorted(rows, key=lambda r: r["i"])]
@@ -432,7 +450,7 @@ def main(argv=None) -> int:
         limit = args.start_limit or None
         rows = run_campaign(
             args.vehicle, args.scenarios, args.seed0, args.speedup, args.workers, limit, out_dir,
-            not args.quiet, not args.no_carry_adaptation,
+            not args.quiet, not args.no_carry_adaptation, extra,
         )  # fmt: skip
     res = summarise(rows, args.min_forecastable, profile, action, args.max_gap)
     result = {
@@ -448,6 +466,7 @@ def main(argv=None) -> int:
         "speedup": args.speedup,
         "workers": args.workers,
         "adaptation_carried": any(r.get("adaptation_carried") for r in rows),
+        "config_extra": extra,
         **res,
     }
     cte, fph = res["cte"]["share_prevented"], res["nominal"]["false_interventions_per_hour"]
