@@ -56,7 +56,7 @@ action:
 # How the vehicle stops after the action (companion/stopping.py): the intervention quantile's
 # breach (interpolated) must come no sooner than latency + the stop's equivalent time (travel
 # / speed) + one control period. Measured in ArduPilot SITL (bench/sitl_calibrate.py,
-# docs/SITL.md): rover HOLD coasts, tau 1.9 s (~10 m from 5 m/s): needs 3.2 s.
+# docs/SITL.md): rover HOLD coasts, tau 1.9 s (~10 m from 5 m/s): needs 4.2 s with margin_s.
 stopping:
   model: measured             # measured (the profile+action's SITL model) | coast | brake |
                               # pilot | constant (the old rule: policy.intervene_within_s)

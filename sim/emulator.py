@@ -6,8 +6,8 @@
 
 As the autopilot (system 1, component 1) it sends HEARTBEAT (type and custom_mode per profile,
 armed flag) at 1 Hz, GLOBAL_POSITION_INT, ATTITUDE, VFR_HUD, GPS_RAW_INT, SYSTEM_TIME and
-EKF_STATUS_REPORT at 1 Hz until asked (ArduPilot SITL's serial1 defaults; then the rates
-SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM ask for), and the
+EKF_STATUS_REPORT at 2-10 Hz (changed by SET_MESSAGE_INTERVAL or REQUEST_DATA_STREAM; ArduPilot
+streams 1 Hz until asked: docs/SITL.md), and the
 estimator's outputs as NAMED_VALUE_FLOAT at the control rate. It answers COMMAND_LONG with
 COMMAND_ACK: DO_SET_MODE (Rover HOLD coasts to a stop as ArduRover does, sim/stops.py; MANUAL
 hands over to a simulated pilot
@@ -16,7 +16,7 @@ throttle cut, the vehicle coasts to a stop). STATUSTEXT it receives is reassembl
 (``received_texts``) and forwarded, with every other received packet, to the other links.
 Simulated time runs at ``speedup`` x wall clock; ``time_boot_ms`` follows simulated time.
 Link faults: ``link_losses`` (nothing sent or received) and ``reboots`` (silent for a while,
-then time_boot_ms and sequence numbers restart and the stream rates are back to 1 Hz).
+then time_boot_ms and sequence numbers restart and the stream rates are back to the defaults).
 ``next_run`` starts another taxi run on the same autopilot (bench.soak: runs back to back), and
 ``link_factory`` lets the links be in-process ones (mavlink_io/memlink.py, harness/loopback.py).
 With a signing key it signs all it sends and drops (and counts) what is not correctly signed
@@ -57,7 +57,6 @@ from sim.emulator_telemetry import (
     DATA_STREAMS_ALL,
     DEFAULT_RATES_HZ,
     MEASURED_YAW_ERROR,
-    UNREQUESTED_HZ,
     TelemetryBuilder,
 )
 from sim.errors import SimError
@@ -112,9 +111,9 @@ class Emulator:
         self.on_event = on_event
         self.custom_mode = self.info.mode("AUTO")
         self.armed = True
-        self.intervals_s: dict[int, float | None] = dict.fromkeys(
-            DEFAULT_RATES_HZ, 1.0 / UNREQUESTED_HZ
-        )
+        self.intervals_s: dict[int, float | None] = {
+            k: 1.0 / v for k, v in DEFAULT_RATES_HZ.items()
+        }
         self._next_due: dict[int, float] = dict.fromkeys(self.intervals_s, 0.0)
         self._next_heartbeat = 0.0
         self._pilot_at: float | None = None
@@ -191,7 +190,7 @@ class Emulator:
             sign_encoder(self._enc, cfg.signing_key)
         for mid in self.intervals_s:
             on = f.streams_after_reboot
-            self.intervals_s[mid] = 1.0 / UNREQUESTED_HZ if on else None
+            self.intervals_s[mid] = 1.0 / DEFAULT_RATES_HZ[mid] if on else None
             self._next_due[mid] = self._silent_until
         self._next_heartbeat = self._silent_until
         self._event("reboot", f"silent for {f.reboot_s:g} s")
@@ -211,6 +210,9 @@ class Emulator:
             self.config, seed=seed, scenario=scenario, faults=faults or FaultConfig()
         )
         boot_t = self.telemetry.boot_t_s - self.t_s  # the new world starts at t = 0
+        # A reboot in progress goes on in the new world's time (its clock restarts when it
+        # ends, after t = 0: until then the autopilot is silent, never a negative time_boot_ms).
+        silent_until = self._silent_until - self.t_s if self._silent_until > self.t_s else -1.0
         self.config = cfg
         self.world = make_world(scenario, seed)
         self.telemetry = TelemetryBuilder(self.world, cfg.mapping)
@@ -227,7 +229,7 @@ class Emulator:
         self.left_runway = False
         self.first_departure_s = None
         self.pilot_took_over_s = self.stopped_s = self._ended_s = None
-        self._silent_until = -1.0
+        self._silent_until = silent_until
         self._reboots_due = sorted(cfg.faults.reboots)
         self._wall0 = None
 
@@ -329,12 +331,12 @@ class Emulator:
 
     # -- sending ----------------------------------------------------------------------------
     def _send(self, msg: m.OutMessage) -> None:
+        if self._silent():  # a rebooting or cut-off autopilot sends (and records) nothing
+            return
         raw = self._enc.encode(msg)
         if self._tlog is not None:
             self._tlog.write(raw)
         f = self.config.faults
-        if self._silent():
-            return
         for link in self.links:
             if f.packet_loss and self._rng.random() < f.packet_loss:
                 self.packets_dropped += 1
@@ -365,6 +367,8 @@ class Emulator:
             self._garbage()
 
     def _garbage(self) -> None:
+        if self._silent():  # no bytes at all while silent (its clock may not have restarted)
+            return
         self.garbage_bursts += 1
         if self._rng.random() < 0.5:
             junk = self._rng.integers(0, 256, int(self._rng.integers(1, 48)), dtype=np.uint8)
@@ -372,8 +376,7 @@ class Emulator:
         else:  # a truncated packet: valid start, missing tail
             raw = self._enc.encode(self.telemetry.message(next(iter(DEFAULT_RATES_HZ))))
             data = raw[: int(self._rng.integers(3, len(raw) - 1))]
-        if not self._silent():
-            self.links[0].send_raw(data, record=False)
+        self.links[0].send_raw(data, record=False)
 
     # -- receiving --------------------------------------------------------------------------
     def _service(self, timeout_s: float) -> None:

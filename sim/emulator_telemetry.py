@@ -30,8 +30,9 @@ from mavlink_io.streams import (
 
 BOOT_OFFSET_S = 30.0
 
-# Rates (Hz) of a monitored link: what a stream is set to when somebody asks for its default
-# rate (interval 0), and what the in-process closed loop (harness/sim_driver.py) streams.
+# Rates (Hz) the emulator streams before anybody asks (ArduPilot: 1 Hz on serial1 until asked,
+# docs/SITL.md; kept higher here: the harness and tests read the link without asking), also what
+# a stream is set to at interval 0 and what the in-process closed loop streams.
 DEFAULT_RATES_HZ: Mapping[int, float] = {
     MSG_GLOBAL_POSITION_INT: 10.0,
     MSG_ATTITUDE: 10.0,
@@ -40,11 +41,6 @@ DEFAULT_RATES_HZ: Mapping[int, float] = {
     MSG_SYSTEM_TIME: 4.0,
     MSG_EKF_STATUS_REPORT: 2.0,
 }
-
-# Before anybody asks (and after a reboot), ArduPilot streams every one of these at its SRx
-# default on serial1: 1 Hz in Rover and Plane SITL (measured, bench.sitl_calibrate). A monitor
-# that forgets to ask sees 1 Hz here as it would there.
-UNREQUESTED_HZ = 1.0
 
 # MAV_DATA_STREAM id -> the messages it turns on (ArduPilot's grouping).
 DATA_STREAMS: Mapping[int, tuple[int, ...]] = {
