@@ -185,6 +185,34 @@ def evaluate(
     return summarize(rows, horizons, min_forecastable_s)
 
 
+def prevention_summary(cases, min_forecastable_s: float) -> dict:
+    """Prevented share and lead times of one requirement. ``cases``: per scenario that
+    violated it in the warnings-only arm, (first violation s, the enabled arm never violated,
+    onset of the warning active at the violation or None). Violations before
+    ``min_forecastable_s`` are counted apart (module docstring)."""
+    at_start = preventable = prevented = warned = 0
+    leads: list[float] = []
+    for t_v, was_prevented, onset in cases:
+        if t_v < min_forecastable_s:
+            at_start += 1
+            continue
+        preventable += 1
+        prevented += bool(was_prevented)
+        if onset is not None:
+            warned += 1
+            leads.append(t_v - onset)
+    return {
+        "violations_preventable": preventable,
+        "violations_before_forecastable": at_start,
+        "prevented": prevented,
+        "share_prevented": round(prevented / preventable, 3) if preventable else None,
+        "share_prevented_ci95": wilson_ci95(prevented, preventable),
+        "warned_before_violation": warned,
+        "median_lead_time_s": round(statistics.median(leads), 2) if leads else None,
+        "min_lead_time_s": round(min(leads), 2) if leads else None,
+    }
+
+
 def summarize(rows, horizons: dict[str, float], min_forecastable_s: float) -> dict:
     """The headline numbers from simulated outcomes (pure: tests give hand-made ones).
 
@@ -198,33 +226,13 @@ def summarize(rows, horizons: dict[str, float], min_forecastable_s: float) -> di
 
     out: dict = {}
     for req in (Requirement.CTE, Requirement.HE):
-        at_start = preventable = prevented = detected = 0
-        leads = []
+        cases = []
         for _seed, off, on in rows:
             t_v = off.first_violation_s(req)
-            if t_v is None:
-                continue
-            if t_v < min_forecastable_s:
-                at_start += 1
-                continue
-            preventable += 1
-            real = on if on is not None else off
-            if real.first_violation_s(req) is None:
-                prevented += 1
-            onset = _onset(off, req, t_v)
-            if onset is not None:
-                detected += 1
-                leads.append(t_v - onset)
-        out[req.value] = {
-            "violations_preventable": preventable,
-            "violations_before_forecastable": at_start,
-            "prevented": prevented,
-            "share_prevented": round(prevented / preventable, 3) if preventable else None,
-            "share_prevented_ci95": wilson_ci95(prevented, preventable),
-            "warned_before_violation": detected,
-            "median_lead_time_s": round(statistics.median(leads), 2) if leads else None,
-            "min_lead_time_s": round(min(leads), 2) if leads else None,
-        }
+            if t_v is not None:
+                real = on if on is not None else off
+                cases.append((t_v, real.first_violation_s(req) is None, _onset(off, req, t_v)))
+        out[req.value] = prevention_summary(cases, min_forecastable_s)
     nominal = [
         off
         for _s, off, _on in rows

@@ -55,7 +55,7 @@ import time
 import traceback
 from pathlib import Path
 
-from bench.closed_loop import poisson_rate_ci95, wilson_ci95
+from bench.closed_loop import poisson_rate_ci95, prevention_summary
 
 VEHICLE_PROFILE = {"rover": "ardupilot-rover", "plane": "ardupilot-plane"}
 
@@ -278,32 +278,14 @@ def summarise(
     out["scenarios_stalled_excluded"] = len(stalled)
     out["stalled_seeds"] = [r["seed"] for r in stalled]
     for req in ("cte", "he"):
-        pre = prevented = at_start = warned = 0
-        leads: list[float] = []
+        cases = []
         for r in ok:
             t_v = r["off"]["outcome"][f"first_{req}_violation_s"]
-            if t_v is None:
-                continue
-            if t_v < min_forecastable_s:
-                at_start += 1
-                continue
-            pre += 1
-            real = r["on"] or r["off"]
-            prevented += real["outcome"][f"first_{req}_violation_s"] is None
-            onset = _onset(r["off"]["warnings"][req], t_v)
-            if onset is not None:
-                warned += 1
-                leads.append(t_v - onset)
-        out[req] = {
-            "violations_preventable": pre,
-            "violations_before_forecastable": at_start,
-            "prevented": prevented,
-            "share_prevented": round(prevented / pre, 3) if pre else None,
-            "share_prevented_ci95": wilson_ci95(prevented, pre),
-            "warned_before_violation": warned,
-            "median_lead_time_s": round(statistics.median(leads), 2) if leads else None,
-            "min_lead_time_s": round(min(leads), 2) if leads else None,
-        }
+            if t_v is not None:
+                real = r["on"] or r["off"]
+                held = real["outcome"][f"first_{req}_violation_s"] is None
+                cases.append((t_v, held, _onset(r["off"]["warnings"][req], t_v)))
+        out[req] = prevention_summary(cases, min_forecastable_s)
     nominal = [
         r
         for r in ok
