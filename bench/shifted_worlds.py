@@ -8,9 +8,14 @@ world):
 
 - ``nominal``: the training world;
 - ``estimator_error_1.5x``: the learned component's nominal error 1.5x (SDs of cte and he);
-- ``no_heading_bursts``: no heading-error bursts (what the he model's tail learnt is absent);
-- ``yaw_offset_2deg``: the reported yaw 2 deg off the true track (compass/EKF misalignment);
-  the monitor's fused he is biased, the violations are of the true state;
+- ``no_heading_bursts``: no heading-error bursts (what the he model's tail learnt is absent).
+  Bursts are rare (~0.4 per 200 s run in the training world: 39 in the draw of 100 from seed
+  90000, none in the draw of 12), so a small draw can be identical to ``nominal``;
+- ``yaw_offset_2deg``: the reported yaw 2 deg off the true track (compass/EKF misalignment).
+  While the vehicle rolls the monitor's he comes from its course over ground, not its yaw
+  (companion/fusion.py), so this world differs from ``nominal`` only below
+  ``course_min_speed_mps``: a check that the fusion removes the offset, not a shift the
+  adaptation has to absorb;
 - ``night_only``: every run at night (the hardest third of the training mix, alone).
 
 Per world, two arms over the same scenarios (seeds ``seed0 + i``, start |cte| <= 4 m and

@@ -49,6 +49,7 @@ from __future__ import annotations
 import argparse
 import json
 import multiprocessing as mp
+import os
 import statistics
 import sys
 import time
@@ -158,7 +159,9 @@ def _exit_on_sigterm() -> None:
     signal.signal(signal.SIGTERM, _raise)
 
 
-def _worker(vehicle, speedup, tasks, results, workdir, carry: bool = True, extra=None) -> None:
+def _worker(
+    vehicle, speedup, tasks, results, workdir, carry: bool = True, extra=None, parent=None
+) -> None:
     from sim.sitl_session import SitlSession
 
     _exit_on_sigterm()
@@ -167,6 +170,8 @@ def _worker(vehicle, speedup, tasks, results, workdir, carry: bool = True, extra
     try:
         session = SitlSession(vehicle, speedup=speedup, workdir=workdir, keep=False).start()
         while True:
+            if parent is not None and os.getppid() != parent:
+                break  # the campaign is gone (killed): no one would read the next row
             task = tasks.get()
             if task is None:
                 break
@@ -211,6 +216,7 @@ def run_campaign(
                 str(out_dir / f"w{k}") if out_dir else None,
                 carry,
                 extra,
+                os.getpid(),
             ),  # fmt: skip
             daemon=False,
         )
@@ -239,6 +245,10 @@ def run_campaign(
             if bar is not None:
                 bar.update(1)
     finally:
+        if len(rows) < n:  # interrupted (SIGTERM, ^C): stop the runs now, not after 30 s each
+            for p in procs:
+                if p.is_alive():
+                    p.terminate()  # SIGTERM: the worker's finally closes SITL and companion
         for p in procs:
             p.join(timeout=30)
             if p.is_alive():
@@ -461,21 +471,27 @@ def main(argv=None) -> int:
     }
     if args.in_process:
         done = {r["seed"] for r in rows if "error" not in r and not _stalled(r, args.max_gap)}
-        result["in_process"] = _in_process(args, max(args.scenarios, len(rows)), done, profile, res)
+        n = max(args.scenarios, len(rows))
+        result["in_process"] = _in_process(args, n, done, profile, res, extra)
     result["wall_s"] = round(time.monotonic() - t0, 1)
     print(json.dumps(result))
     return 0
 
 
-def _in_process(args, n, seeds, profile, sitl) -> dict:
+def _in_process(args, n, seeds, profile, sitl, extra=None) -> dict:
     """bench.closed_loop on the scenarios SITL ran (and did not leave out): the LHS draw of
     ``n`` (the campaign's ``--scenarios``: the draw depends on its size), restricted to
-    ``seeds``."""
+    ``seeds``, with the campaign's ``--config-extra`` merged over the defaults as SITL's
+    companion had it."""
     import argparse as _a
 
     from bench.closed_loop import bench_setup, evaluate
+    from companion.config import config_from_dict, to_dict
+    from sim.sitl_session import merge_sections
 
     cfg, fc, names = bench_setup(_a.Namespace(config=None, profile=profile, test_forecaster=False))
+    if extra:
+        cfg = config_from_dict(merge_sections(to_dict(cfg), extra))
     res = evaluate(
         n, args.seed0, cfg, fc, args.min_forecastable, not args.quiet, args.start_limit or None,
         only_seeds=seeds,

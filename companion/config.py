@@ -240,7 +240,12 @@ class MonitorConfig:
     cte: RequirementConfig = RequirementConfig(
         Requirement.CTE,
         model="default:cte",
-        policy=PolicyConfig(quantile=0.975, adapt_step=0.1, adapt_bound=1.5),
+        # No debounce and no persistence wait: the action comes when the vehicle's stop needs
+        # it (the intervention gate, companion/stopping.py). Through ArduRover SITL the two
+        # control periods they cost let a third of the drifts cross 5 m (docs/SITL.md).
+        policy=PolicyConfig(
+            quantile=0.975, debounce_cycles=1, escalate_after_s=0.0, adapt_step=0.1, adapt_bound=1.5
+        ),
     )
     # he warns but does not intervene by default: its forecaster's precision is too low for a
     # stop (bench/policy_sweep.py: he-driven holds were 11 of 17 false interventions).

@@ -14,7 +14,11 @@ requirements:
     # This requirement's own policy: keys overriding the top-level `policy` below ({} = the
     # top-level one). cte: q0.975 (recall >= 0.999 on a held-out seed, fewer false warnings
     # than q0.995); online adaptation of its threshold by at most 0.1 m a step, 1.5 m in all.
-    policy: {quantile: 0.975, adapt_step: 0.1, adapt_bound: 1.5}
+    # No debounce and no wait after the WARNING: the stop gate (intervene_quantile and the
+    # stopping model) alone decides when the action comes. Through ArduRover SITL the two
+    # control periods those waits cost let a third of the drifts cross 5 m (docs/SITL.md).
+    policy: {quantile: 0.975, debounce_cycles: 1, escalate_after_s: 0.0, adapt_step: 0.1,
+             adapt_bound: 1.5}
   he:
     enabled: true
     threshold_deg: 5.0        # violation when |he| >= 5 deg

@@ -4,7 +4,8 @@
 whose RC_CHANNELS_OVERRIDE it obeys), component 190, and keeps, from every packet it receives:
 
 - ``sim_s``: simulated time (s) from the autopilot's ``time_boot_ms``, kept increasing across
-  an autopilot reboot (``reboots`` counts them: time_boot_ms jumping back);
+  an autopilot reboot (``reboots`` counts them: time_boot_ms jumping back; ``boot_sim_s``: the
+  sim_s at which the current boot was seen, and ``pose`` is forgotten then);
 - the vehicle's HEARTBEAT (``mode``, ``armed``) and its ``mode_log`` [(sim_s, custom_mode)];
 - ``texts``: every STATUSTEXT [(sim_s, severity, text, src_system, src_component)];
 - ``heartbeats``: {(system, component): (type, autopilot)} of everything that beat, e.g. the
@@ -84,6 +85,7 @@ class GroundStation:
         self.reboots = 0
         self._boot_ms: int | None = None
         self._offset_s = 0.0
+        self.boot_sim_s = 0.0
         self.mode: int | None = None
         self.armed: bool | None = None
         self.mode_log: list[tuple[float, int]] = []
@@ -134,7 +136,8 @@ class GroundStation:
     def _clock(self, boot_ms: int) -> None:
         if self._boot_ms is not None and boot_ms + 1000 < self._boot_ms:
             self.reboots += 1  # time_boot_ms went back: the autopilot restarted
-            self._offset_s = self.sim_s
+            self._offset_s = self.boot_sim_s = self.sim_s
+            self.pose = None  # the previous boot's; this boot's comes with its SIMSTATE
         self._boot_ms = boot_ms
         self.sim_s = max(self.sim_s, self._offset_s + boot_ms / 1000.0)
 
@@ -227,12 +230,16 @@ class GroundStation:
         end = self.sim_s + sim_s
         self.wait_until(lambda: self.sim_s >= end, wall_s=wall_s, what=f"{sim_s:g} simulated s")
 
-    def wait_text(self, fragment: str, sim_s: float = 120.0, wall_s: float = 120.0) -> Text:
-        """The first STATUSTEXT (seen so far or later) containing ``fragment``."""
+    def wait_text(
+        self, fragment: str, sim_s: float = 120.0, wall_s: float = 120.0, after_s: float = -1.0
+    ) -> Text:
+        """The first STATUSTEXT containing ``fragment`` heard at sim_s > ``after_s`` (so far or
+        later; ``after_s=gcs.boot_sim_s``: in this boot, not the one before a reboot, whose
+        texts were all heard at or before it)."""
         found: list[Text] = []
 
         def seen() -> bool:
-            found[:] = [t for t in self.texts if fragment in t.text][:1]
+            found[:] = [t for t in self.texts if fragment in t.text and t.t_s > after_s][:1]
             return bool(found)
 
         self.wait_until(seen, sim_s, wall_s, f"STATUSTEXT {fragment!r}")

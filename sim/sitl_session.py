@@ -68,10 +68,13 @@ def bench_scenarios(n: int, seed0: int, start_limit: float | None = 4.0) -> list
 
 def prepare_vehicle(gcs: GroundStation, vehicle: str, ekf_sim_s: float = 150.0) -> None:
     """Ask serial0 for the driver's streams and wait until the EKF uses GPS and a true pose
-    is known (raises SitlTimeout otherwise)."""
+    is known, both in the autopilot's current boot (raises SitlTimeout otherwise). After a
+    reboot the previous boot's "is using GPS" does not count: driven before its EKF has GPS,
+    ArduRover's speed loop ran away (8-16 m/s in circles, tests/sitl/test_link_events.py)."""
     gcs.wait_until(lambda: gcs.vehicle_system is not None, wall_s=60, what="vehicle HEARTBEAT")
     gcs.set_rates(GCS_RATES_HZ)
-    gcs.wait_text(EKF_READY, sim_s=ekf_sim_s, wall_s=max(60.0, ekf_sim_s))
+    wall = max(60.0, ekf_sim_s)
+    gcs.wait_text(EKF_READY, sim_s=ekf_sim_s, wall_s=wall, after_s=gcs.boot_sim_s)
     gcs.wait_until(lambda: gcs.pose is not None, sim_s=5, what="SIMSTATE")
 
 
@@ -107,14 +110,22 @@ def write_monitor_config(
         d["scenario"]["period"] = scenario.period.name.lower()
     if speedup > 1.0:
         d["health"]["telemetry_timeout_s"] = 2.5
+    merge_sections(d, extra)
+    p = Path(path)
+    p.write_text(yaml.safe_dump(d, sort_keys=False))
+    return p
+
+
+def merge_sections(d: dict, extra: dict | None) -> dict:
+    """monitor.yaml sections ``extra`` merged over the config dict ``d`` (in place, returned):
+    each section's keys replace that section's (one level: a key whose value is a dict, e.g.
+    ``requirements.cte``, is replaced whole); a section that is not a dict replaces it."""
     for section, values in (extra or {}).items():
         if isinstance(values, dict) and isinstance(d.get(section), dict):
             d[section].update(values)
         else:
             d[section] = values
-    p = Path(path)
-    p.write_text(yaml.safe_dump(d, sort_keys=False))
-    return p
+    return d
 
 
 def companion_command(

@@ -93,9 +93,10 @@ def test_unsigned_monitor_is_refused_counted_and_its_hold_times_out(tmp_path):
     key = _key_file(tmp_path / "key.hex", KEY)
     run = _live_against_signing_emulator(tmp_path, key, None)
     emu, mon = run.emulator, run.monitor
-    # A keyless pymavlink parser ignores signatures: the monitor hears the autopilot, warns and
-    # commands HOLD, but the signing autopilot drops every packet it sends.
-    assert mon["autopilot"] == [1, 1] and mon["warnings"] >= 1
+    # A keyless pymavlink parser ignores signatures: the monitor hears the autopilot, alerts
+    # (a WARNING, or at once the CRITICAL when the stop is due) and commands HOLD, but the
+    # signing autopilot drops every packet it sends.
+    assert mon["autopilot"] == [1, 1] and mon["warnings"] + mon["criticals"] >= 1
     assert mon["heartbeats_sent"] >= 3 and mon["stream_requests"] >= 1
     assert emu["rejected_unsigned"] == emu["packets_received"] >= 10  # all it got: refused
     assert emu["rejected_bad_signature"] == 0

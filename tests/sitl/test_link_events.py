@@ -153,12 +153,10 @@ def test_after_a_reboot_the_monitor_forecasts_the_next_taxi_run(watched):
     # The rover drives only after the reboot, so the cycles that see it moving are that run's
     # (the run's last seconds may already be past its end: any of them, not the last few).
     o = watched.run_after_reboot
-    if o is not None and not 3.5 <= o.mean_speed_mps <= 6.5:
-        # Seen once on a quiet machine: after the reboot ArduRover drove at 8-16 m/s in circles
-        # (mean far from the driver's 5 m/s), and the monitor rightly saw GPS glitches, a
-        # diverged fusion and no taxi run to forecast. That run is not the study's vehicle;
-        # the harness, not the monitor, failed (docs/SITL.md, timing).
-        pytest.skip(f"the taxi run after the reboot drove at {o.mean_speed_mps} m/s mean")
+    # The run must be a taxi run (the driver's 5 m/s). It once was not: the driver started
+    # before the rebooted EKF used GPS (the previous boot's "is using GPS" satisfied the wait)
+    # and ArduRover's speed loop drove 8-16 m/s in circles (tests/unit/test_sitl_gcs_reboot.py).
+    assert o is not None and 3.5 <= o.mean_speed_mps <= 6.5, f"not a taxi run: {o}"
     moving = [c for c in watched.cycles if (c["fused"]["speed_mps"] or 0.0) > 1.0]
     assert moving, "the monitor never saw the rover move after the reboot"
     why = {c["decisions"].get("cte", {}).get("no_forecast") for c in moving}

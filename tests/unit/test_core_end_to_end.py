@@ -66,10 +66,13 @@ def test_warning_precedes_violation_by_at_least_one_second():
 def test_one_hz_estimator_still_warns_at_least_one_second_ahead():
     results = _run(_core(), taxi_run(est_every=10))
     assert len(results) == 40  # one cycle per estimator output
-    first = next(a for a in _alerts(results) if a.kind is AlertKind.PREDICTED_VIOLATION)
+    # The first alert (a WARNING, or at once the CRITICAL when the stop needs the action now:
+    # cte has no debounce and no wait) and the one action both come >= 1 s before the breach.
+    alerts = _alerts(results)
+    first = next(a for a in alerts if a.severity in (Severity.WARNING, Severity.CRITICAL))
     assert violation_time_s() - first.t_ns / 1e9 >= 1.0
     actions = [a for r in results for a in r.actions]
-    assert len(actions) == 1 and actions[0].t_ns / 1e9 < violation_time_s()
+    assert len(actions) == 1 and violation_time_s() - actions[0].t_ns / 1e9 >= 1.0
 
 
 def test_heading_drift_is_warned_in_degrees_before_the_violation():
