@@ -106,12 +106,22 @@ def _p99(xs: list[float]) -> float | None:
 
 
 class _Hour:
+    """One simulated hour's counts; its step times are kept only until the hour ends."""
+
     def __init__(self) -> None:
         self.step_ms: list[float] = []
         self.step_cpu_ms: list[float] = []
         self.cycles = 0
         self.gcs_texts = 0
         self.alerts: dict[str, int] = {}
+        self.p99: float | None = None
+        self.p99_cpu: float | None = None
+
+    def close(self) -> None:
+        """The hour is over: its p99s, and its step times freed (24 hours of them were ~5 MiB,
+        counted in the RSS growth of the process that also runs the monitor)."""
+        self.p99, self.p99_cpu = _p99(self.step_ms), _p99(self.step_cpu_ms)
+        self.step_ms, self.step_cpu_ms = [], []
 
 
 def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> dict:
@@ -209,6 +219,9 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
                     key = _kind(text)
                     h.alerts[key] = h.alerts.get(key, 0) + 1
             texts.clear()  # counted, not kept: the benchmark must not grow either
+        # ... nor the emulator, which keeps every STATUSTEXT it received for its summary
+        # (~700 an hour here: 8 MiB a day in this process, none of it the monitor's)
+        lb.emulator.received_texts.clear()
         if resting_until is None and em.finished:
             lb.emulator.world.brake[0] = True
             resting_until = lb.t_s + _REST_S
@@ -223,6 +236,7 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
             rss.append(rss_mib())
             if rss_after_warmup is None:
                 rss_after_warmup = rss[-1]
+            per_hour[-1].close()
             per_hour.append(_Hour())
             if bar is not None:
                 bar.update(1)
@@ -232,9 +246,10 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
     misses = misses_before + _deadline_misses(lb)
     summaries.append(_close(lb))
     rss.append(rss_mib())
+    per_hour[-1].close()
     hours_done = [hh for hh in per_hour if hh.cycles]
-    p99 = [_p99(hh.step_ms) for hh in hours_done]
-    p99_cpu = [_p99(hh.step_cpu_ms) for hh in hours_done]
+    p99 = [hh.p99 for hh in hours_done]
+    p99_cpu = [hh.p99_cpu for hh in hours_done]
     first = p99[0] if p99 else None
     worst = max(abs(p / first - 1.0) for p in p99) if first else None
     first_cpu = p99_cpu[0] if p99_cpu else None
