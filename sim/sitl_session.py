@@ -74,7 +74,8 @@ def prepare_vehicle(gcs: GroundStation, vehicle: str, ekf_sim_s: float = 150.0) 
     gcs.wait_until(lambda: gcs.vehicle_system is not None, wall_s=60, what="vehicle HEARTBEAT")
     gcs.set_rates(GCS_RATES_HZ)
     wall = max(60.0, ekf_sim_s)
-    gcs.wait_text(EKF_READY, sim_s=ekf_sim_s, wall_s=wall, after_s=gcs.boot_sim_s)
+    after = gcs.boot_sim_s if gcs.reboots else -1.0  # the first boot: any text of it
+    gcs.wait_text(EKF_READY, sim_s=ekf_sim_s, wall_s=wall, after_s=after)
     gcs.wait_until(lambda: gcs.pose is not None, sim_s=5, what="SIMSTATE")
 
 
