@@ -50,4 +50,7 @@ def test_recorded_live_run_replays_to_the_same_decisions(tmp_path):
         rep = [c for c in rep if c["trigger"] == "estimator"]
         got = _decisions(rep, rep[0]["t_ns"])
         assert got == want, path.suffix
-    assert any("CTE breach" in a for _t, alerts, _f, _s in want for a in alerts)
+    # the comparison covered a cte alert: a WARNING ("CTE breach ..."), or the CRITICAL at once
+    # when the stop was already due (cte has no debounce and no wait)
+    cte = ("CTE breach", "CTE CRIT")
+    assert any(a.startswith(cte) for _t, alerts, _f, _s in want for a in alerts)
