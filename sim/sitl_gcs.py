@@ -84,8 +84,7 @@ class GroundStation:
         self.sim_s = 0.0
         self.reboots = 0
         self._boot_ms: int | None = None
-        self._offset_s = 0.0
-        self.boot_sim_s = 0.0
+        self.boot_sim_s = 0.0  # sim_s at which this boot was seen: its time_boot_ms offset
         self.mode: int | None = None
         self.armed: bool | None = None
         self.mode_log: list[tuple[float, int]] = []
@@ -136,10 +135,10 @@ class GroundStation:
     def _clock(self, boot_ms: int) -> None:
         if self._boot_ms is not None and boot_ms + 1000 < self._boot_ms:
             self.reboots += 1  # time_boot_ms went back: the autopilot restarted
-            self._offset_s = self.boot_sim_s = self.sim_s
+            self.boot_sim_s = self.sim_s
             self.pose = None  # the previous boot's; this boot's comes with its SIMSTATE
         self._boot_ms = boot_ms
-        self.sim_s = max(self.sim_s, self._offset_s + boot_ms / 1000.0)
+        self.sim_s = max(self.sim_s, self.boot_sim_s + boot_ms / 1000.0)
 
     def _handle(self, p) -> None:
         if p.bad:

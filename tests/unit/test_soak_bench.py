@@ -5,6 +5,8 @@ every STATUSTEXT it received, plus each hour's step times kept to the end (~5 Mi
 
 from __future__ import annotations
 
+import pytest
+
 from bench.soak import _Hour, soak
 from companion.app import load_forecasters
 from companion.config import default_config
@@ -15,7 +17,8 @@ def test_an_hour_keeps_its_p99_and_frees_its_step_times():
     h.step_ms.extend(float(i) for i in range(1, 101))
     h.step_cpu_ms.extend(0.5 * i for i in range(1, 101))
     h.close()
-    assert h.p99 == 99.01 and h.p99_cpu == 49.505  # numpy's linear interpolation
+    # numpy's linear interpolation: 99 + 0.01 x (100 - 99), and half of it
+    assert h.p99 == pytest.approx(99.01) and h.p99_cpu == pytest.approx(49.505)
     assert h.step_ms == [] and h.step_cpu_ms == []
 
 
