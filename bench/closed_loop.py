@@ -406,7 +406,10 @@ def main(argv=None) -> int:
         "models": names,
         "profile": cfg.action.profile.value,
         "action": cfg.action.action.value,
-        "policy": dataclasses.asdict(cfg.policy),
+        # each requirement's own policy (requirements.<r>.policy over the top-level one)
+        "policy": {
+            r.value: dataclasses.asdict(cfg.policy_for(r)) for r in cfg.enabled_requirements
+        },
         **res,
         "goals": {
             "cte_prevented_ge_0.9": goal_cte is not None and goal_cte >= 0.9,

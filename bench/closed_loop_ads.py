@@ -161,11 +161,15 @@ def score_policy(recs, pcfg, max_s: float, min_s: float, cache: dict) -> dict:
     }
 
 
-# The policy sweep (--sweep): the intervention's stricter rule, warnings unchanged (q 0.995).
+# The policy sweep (--sweep): warnings unchanged (the decision quantile), the waits before the
+# action (debounce, persistence after the WARNING) and the intervention's stricter rule. The
+# gate's time is the stopping model's lead (configs: stopping.model measured), so
+# intervene_within_s, the constant rule's, is not varied.
 SWEEP_GRID = {
+    "debounce_cycles": (1, 2),
+    "escalate_after_s": (0.0, 1.0),
     "intervene_quantile": (0.95, 0.975, 0.995),
-    "intervene_cycles": (1, 3, 5, 10),
-    "intervene_within_s": (0.0, 1.0, 2.0),
+    "intervene_cycles": (1, 3, 5),
     "intervene_margin": (0.0, 1.0, 2.0, 3.0),
 }
 

@@ -57,8 +57,9 @@ _NOT_POLICY = ("he_intervene", "he_quantile", "he_debounce_cycles")
 
 
 def record(seed, scenario, cfg, forecasters, max_s: float = 400.0):
-    """The warnings-only run and its per-cycle policy inputs {req: [(t, Forecast|None, Metric,
-    reason)]} plus episode ends."""
+    """The warnings-only run and its per-cycle policy inputs: rows (t_ns, episode active,
+    {req: (Forecast | None, Metric, no-forecast reason)}, stop_needed_s), the last the stopping
+    model's lead that the intervention gate compares the breach time with (None without one)."""
     from harness.sim_driver import run_closed_loop
 
     rows: list = []
@@ -72,7 +73,7 @@ def record(seed, scenario, cfg, forecasters, max_s: float = 400.0):
                     r.metric(d.requirement),
                     d.no_forecast,
                 )
-            rows.append((r.t_ns, r.episode.active, per))
+            rows.append((r.t_ns, r.episode.active, per, r.stop_needed_s))
 
     run = run_closed_loop(
         seed, cfg, forecasters, False, scenario=scenario, on_cycle=on_cycle, max_s=max_s
@@ -104,7 +105,7 @@ def replay_policy(rows, pcfg, he_intervene: bool = True, he_pcfg=None):
     pols = {}
     alerts, first, n_req = [], None, 0
     was_active = False
-    for t_ns, active, per in rows:
+    for t_ns, active, per, needed in rows:
         if was_active and not active:
             for req, pol in pols.items():
                 for a in pol.end_episode(t_ns):
@@ -116,7 +117,7 @@ def replay_policy(rows, pcfg, he_intervene: bool = True, he_pcfg=None):
                 act = he_intervene or req.value != "he"
                 own = he_pcfg if he_pcfg is not None and req.value == "he" else pcfg
                 pol = pols[req] = RequirementPolicy(req, own, act)
-            _d, al, acts = pol.step(t_ns, _requantile(f, pol.cfg.quantile), m, reason)
+            _d, al, acts = pol.step(t_ns, _requantile(f, pol.cfg.quantile), m, reason, needed)
             alerts.extend((a.t_ns / 1e9, a.kind.value, req.value) for a in al)
             if acts:
                 n_req += len(acts)

@@ -1,0 +1,65 @@
+"""bench.policy_sweep replays the alert policy on a run's recorded per-cycle inputs; the ADS
+closed-loop bench (bench/closed_loop_ads.py) takes its headline enabled arm from that replay. Rule:
+replaying the recorded inputs under the run's own policy gives the run's own alerts and action
+requests, including the intervention gate's stopping-model lead (``stop_needed_s``), which a
+replay without it would time differently."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import pytest
+
+from companion.ads_config import ads_config
+from companion.decisions import Requirement
+from companion.scenario import Weather
+from companion.testing_forecaster import TrendForecaster
+from models.api import FeatureSchema
+
+
+@pytest.fixture(scope="module")
+def recorded():
+    from bench.policy_sweep import record
+    from sim.ads.scenarios import AdsScenario
+
+    cfg = ads_config()
+    fc = {
+        Requirement.CTE: TrendForecaster(
+            "cte", context_multiplier=1, schema=FeatureSchema.for_case("ads", "cte")
+        )
+    }
+    run, rows = record(6, AdsScenario(Weather.FOG, 90.0), cfg, fc, max_s=60.0)
+    return cfg, run, rows
+
+
+def test_replay_under_the_runs_own_policy_reproduces_its_alerts_and_requests(recorded):
+    from bench.policy_sweep import replay_policy
+
+    cfg, run, rows = recorded
+    assert run.outcomes, "the scenario must request the action (fog 90 %, seed 6 departs)"
+    alerts, first, n_req = replay_policy(rows, cfg.policy_for(Requirement.CTE))
+    assert n_req == len(run.outcomes)
+    assert first[0] == pytest.approx(run.outcomes[0].t_ns / 1e9, abs=1e-9)
+    kinds = [(round(t, 6), k) for t, k, r in alerts if r == "cte"]
+    own = [(round(a.t_s, 6), a.kind) for a in run.alerts if a.requirement == "cte"]
+    assert kinds == own
+
+
+def test_the_recorded_stop_lead_is_what_times_the_request(recorded):
+    """Without the recorded stop_needed_s the gate falls back to the constant
+    intervene_within_s rule (2 s), while the rover's measured stop from the car's speed needs
+    4.2 s: under a policy with no wait after the WARNING (the sweep's candidates) the request
+    then comes later. The bench, before it recorded the lead, measured a rule the live monitor
+    does not run."""
+    from bench.policy_sweep import replay_policy
+
+    cfg, _run, rows = recorded
+    assert {round(n, 1) for *_, n in rows if n is not None} == {4.2}
+    pol = dataclasses.replace(
+        cfg.policy_for(Requirement.CTE), debounce_cycles=1, escalate_after_s=0.0
+    )
+    stripped = [(t, a, per, None) for t, a, per, _n in rows]
+    _al, first_without, _n = replay_policy(stripped, pol)
+    _al, first_with, _n = replay_policy(rows, pol)
+    assert first_with is not None
+    assert first_without is None or first_without[0] > first_with[0] + 0.05
