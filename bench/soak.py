@@ -20,14 +20,25 @@ Prints one JSON object: RSS at start, after the first simulated hour (allocation
 once: model buffers, caches; growth is counted from there), per hour and at the end; control
 cycles; forecaster deadline misses; the p99 of the monitor's step time on control cycles per
 hour (wall clock, and thread CPU time, which the shared machine's load does not inflate);
-what the ground station received per hour and by kind; crashes (exceptions out of the loop:
+the same p99 normalised by the machine's speed in that hour (below); what the ground station
+received per hour and by kind; crashes (exceptions out of the loop:
 the monitor is restarted, as systemd would, and the run goes on); faults injected; link
 events; and the goals of issue 14 section 5.
+
+Why a normalised p99: on a shared machine the same hour's work (same seed) measured a CPU-time
+p99 up to 37 % apart in two runs, and one quiet run's hours ranged 2.5-4.3 ms with no trend;
+the machine's speed (other tenants, the SMT sibling's load, caches) moves thread CPU time too.
+So every ``REFERENCE_EVERY`` control cycles the soak also times a fixed reference workload, one
+forecast of the first window the monitor forecast (the cycle's main cost), outside the
+monitor's step; an hour's p99 divided by the median reference time of the same hour says how
+the monitor's cycle grows with uptime with the machine's speed cancelled. Both are reported;
+the goal is checked on both.
 """
 
 from __future__ import annotations
 
 import argparse
+import copy
 import dataclasses
 import json
 import math
@@ -39,6 +50,7 @@ import traceback
 import numpy as np
 
 GOALS = {"crashes": 0, "rss_growth_mib": 5.0, "deadline_misses": 0, "p99_vs_first_hour": 0.20}
+REFERENCE_EVERY = 10  # control cycles between two timings of the reference workload
 _REST_S = 10.0
 
 
@@ -87,8 +99,11 @@ class _Timed:
         self.calls = 0
         self.over = 0
         self.max_ns = 0
+        self.sample = None  # the first window it was given: the reference workload's input
 
     def predict(self, window):
+        if self.sample is None:
+            self.sample = copy.deepcopy(window)
         t0 = time.thread_time_ns()
         out = self._f.predict(window)
         dt = time.thread_time_ns() - t0
@@ -96,6 +111,15 @@ class _Timed:
         self.over += dt > self.deadline_ns
         self.max_ns = max(self.max_ns, dt)
         return out
+
+    def reference_cpu_ms(self) -> float | None:
+        """Thread CPU time (ms) of one forecast of the saved window, outside the monitor: how
+        fast the machine is right now (not counted as the monitor's work)."""
+        if self.sample is None:
+            return None
+        t0 = time.thread_time_ns()
+        self._f.predict(self.sample)
+        return (time.thread_time_ns() - t0) / 1e6
 
     def predict_batch(self, batch):
         return self._f.predict_batch(batch)
@@ -111,17 +135,29 @@ class _Hour:
     def __init__(self) -> None:
         self.step_ms: list[float] = []
         self.step_cpu_ms: list[float] = []
+        self.ref_cpu_ms: list[float] = []  # the reference workload's times (REFERENCE_EVERY)
         self.cycles = 0
         self.gcs_texts = 0
         self.alerts: dict[str, int] = {}
         self.p99: float | None = None
         self.p99_cpu: float | None = None
+        self.ref_median: float | None = None
 
     def close(self) -> None:
-        """The hour is over: its p99s, and its step times freed (24 hours of them were ~5 MiB,
-        counted in the RSS growth of the process that also runs the monitor)."""
+        """The hour is over: its p99s and the reference's median, and its step times freed
+        (24 hours of them were ~5 MiB, counted in the RSS growth of the process that also runs
+        the monitor)."""
         self.p99, self.p99_cpu = _p99(self.step_ms), _p99(self.step_cpu_ms)
-        self.step_ms, self.step_cpu_ms = [], []
+        self.ref_median = float(np.median(self.ref_cpu_ms)) if self.ref_cpu_ms else None
+        self.step_ms, self.step_cpu_ms, self.ref_cpu_ms = [], [], []
+
+    @property
+    def p99_normalised(self) -> float | None:
+        """The hour's CPU-time p99 in units of the reference workload measured in the same
+        hour (module docstring: the machine's speed, which varies, cancels)."""
+        if self.p99_cpu is None or not self.ref_median:
+            return None
+        return self.p99_cpu / self.ref_median
 
 
 def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> dict:
@@ -133,6 +169,7 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
 
     deadline_ns = int(cfg.health.forecaster_deadline_ms * 1e6)
     forecasters = {r: _Timed(f, deadline_ns) for r, f in forecasters.items()}
+    reference = next(iter(forecasters.values()))
     rng = np.random.default_rng([seed, 0x50A4])
     n_scen = 1000
     scen = sample_scenarios(n_scen, seed, ScenarioSpace((-3.0, 3.0), (-3.0, 3.0)))
@@ -203,6 +240,10 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
                 h.cycles += lb.monitor.cycles - c0
                 h.step_ms.append((w1 - w0) / 1e6)
                 h.step_cpu_ms.append((p1 - p0) / 1e6)
+                if h.cycles % REFERENCE_EVERY == 0:
+                    ref = reference.reference_cpu_ms()
+                    if ref is not None:
+                        h.ref_cpu_ms.append(ref)
         except Exception:  # noqa: BLE001 - a crash is what this benchmark counts
             crashes.append(traceback.format_exc(limit=6))
             misses_before += _deadline_misses(lb)
@@ -254,6 +295,10 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
     worst = max(abs(p / first - 1.0) for p in p99) if first else None
     first_cpu = p99_cpu[0] if p99_cpu else None
     worst_cpu = max(abs(p / first_cpu - 1.0) for p in p99_cpu) if first_cpu else None
+    p99_norm = [hh.p99_normalised for hh in hours_done]
+    ok_norm = [p for p in p99_norm if p is not None]
+    first_norm = ok_norm[0] if ok_norm else None
+    worst_norm = max(abs(p / first_norm - 1.0) for p in ok_norm) if first_norm else None
     start = rss_after_warmup if rss_after_warmup is not None else rss[0]
     growth = rss[-1] - start
     link = {}
@@ -291,6 +336,16 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
         "p99_cpu_max_relative_change_vs_first_hour": None
         if worst_cpu is None
         else round(worst_cpu, 3),
+        # the machine's speed per hour: median CPU ms of one forecast of a fixed window
+        "reference_cpu_ms_median_per_hour": [
+            None if hh.ref_median is None else round(hh.ref_median, 3) for hh in hours_done
+        ],
+        "cycle_step_cpu_p99_normalised_per_hour": [
+            None if p is None else round(p, 3) for p in p99_norm
+        ],
+        "p99_normalised_max_relative_change_vs_first_hour": None
+        if worst_norm is None
+        else round(worst_norm, 3),
         "ground_station_texts_per_hour": [hh.gcs_texts for hh in hours_done],
         "ground_station_texts_by_kind": _merge([hh.alerts for hh in per_hour]),
         "faults_injected": faults_n,
@@ -305,6 +360,8 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
         "deadline_misses_0": misses == 0,
         "p99_within_20_percent_of_first_hour": worst is not None
         and worst <= GOALS["p99_vs_first_hour"],
+        "p99_normalised_within_20_percent_of_first_hour": worst_norm is not None
+        and worst_norm <= GOALS["p99_vs_first_hour"],
     }
     return out
 

@@ -41,3 +41,29 @@ def test_a_short_soak_reports_per_hour_p99_and_leaves_no_emulator_texts_behind(m
     assert len(out["cycle_step_cpu_ms_p99_per_hour"]) == 1  # the one (partial) hour
     assert out["ground_station_texts_per_hour"][0] > 0  # texts arrived, were counted ...
     assert seen and all(lb.emulator.received_texts == [] for lb in seen)  # ... and not kept
+
+
+def test_the_normalised_p99_divides_by_the_same_hours_reference_speed():
+    """A machine twice as slow in one hour doubles both the cycle times and the reference
+    workload's: the normalised p99 is the same (the shared machine's speed cancels)."""
+    fast, slow = _Hour(), _Hour()
+    for h, k in ((fast, 1.0), (slow, 2.0)):
+        h.step_ms.extend(k * i for i in range(1, 101))
+        h.step_cpu_ms.extend(k * i for i in range(1, 101))
+        h.ref_cpu_ms.extend(k * x for x in (0.9, 1.0, 1.1))
+        h.close()
+    assert slow.p99_cpu == pytest.approx(2 * fast.p99_cpu)
+    assert fast.ref_median == pytest.approx(1.0) and slow.ref_median == pytest.approx(2.0)
+    assert slow.p99_normalised == pytest.approx(fast.p99_normalised) == pytest.approx(99.01)
+    assert fast.ref_cpu_ms == [] and _Hour().p99_normalised is None
+
+
+def test_the_soak_times_the_reference_and_reports_the_normalised_p99():
+    cfg = default_config()
+    fc, _ = load_forecasters(cfg, True)
+    out = soak(0.03, 0, cfg, fc, progress=False)
+    (ref,) = out["reference_cpu_ms_median_per_hour"]
+    (norm,) = out["cycle_step_cpu_p99_normalised_per_hour"]
+    (p99,) = out["cycle_step_cpu_ms_p99_per_hour"]
+    assert ref > 0 and norm == pytest.approx(p99 / ref, rel=0.01)
+    assert out["goals"]["p99_normalised_within_20_percent_of_first_hour"] is True  # one hour
