@@ -168,7 +168,7 @@ def score_policy(recs, pcfg, max_s: float, min_s: float, cache: dict) -> dict:
 SWEEP_GRID = {
     "debounce_cycles": (1, 2),
     "escalate_after_s": (0.0, 1.0),
-    "intervene_quantile": (0.95, 0.975, 0.995),
+    "intervene_quantile": (0.5, 0.95, 0.975, 0.995),
     "intervene_cycles": (1, 3, 5),
     "intervene_margin": (0.0, 1.0, 2.0, 3.0),
 }

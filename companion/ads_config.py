@@ -13,6 +13,7 @@ from __future__ import annotations
 from companion.config import (
     ActionConfig,
     AutopilotProfile,
+    FusionConfig,
     MavlinkConfig,
     MonitorConfig,
     RequirementConfig,
@@ -37,4 +38,6 @@ def ads_config(weather: Weather = Weather.FOG, intensity_pct: float = 90.0) -> M
         action=ActionConfig(AutopilotProfile.ARDUPILOT_ROVER, StopAction.HOLD),
         scenario=ScenarioConfig(weather=weather, intensity_pct=intensity_pct),
         mavlink=MavlinkConfig(estimator=EstimatorMapping(steer_name=STEER_NAME)),
+        # the car's lateral dynamics (configs/ads.yaml says why)
+        fusion=FusionConfig(lateral_accel_sigma_mps2=3.0, yaw_accel_sigma_degps2=30.0),
     )

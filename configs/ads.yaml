@@ -28,6 +28,11 @@ scenario:                     # the forecaster's static inputs besides the start
   weather: fog                # clear | fog | rain | snow (from a weather service or the driver)
   intensity_pct: 90.0         # 0..100
 
+fusion:                       # a car at 10 m/s weaving on a poor estimate, not a taxiing aircraft:
+  lateral_accel_sigma_mps2: 3.0  # its acceleration across the lane (ArduRover SITL in fog 90:
+  yaw_accel_sigma_degps2: 30.0   # median 1.0, p90 3.6, max 5.4 m/s/s); at the taxiing default
+                              # (0.5) GPS fixes were rejected as glitches and the fusion reset
+
 mavlink:
   estimator:
     steer_name: ADS_SA        # the Dave-2-like estimator's steering angle, deg (> 0 left),

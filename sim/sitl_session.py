@@ -19,7 +19,6 @@ Reusable pieces: :func:`prepare_vehicle` (rates on serial0, wait for the EKF, di
 from __future__ import annotations
 
 import json
-import math
 import os
 import shutil
 import signal
@@ -32,7 +31,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from companion.scenario import Scenario
-from geometry import Runway
+from geometry import Centerline
 from sim.errors import SimError
 from sim.sitl import SitlConfig, SitlProcess
 from sim.sitl_gcs import MSG_SIMSTATE, GroundStation, SitlTimeout
@@ -81,34 +80,34 @@ def prepare_vehicle(gcs: GroundStation, vehicle: str, ekf_sim_s: float = 150.0) 
 
 def write_monitor_config(
     path: str | Path,
-    runway: Runway,
+    runway: Centerline,
     vehicle: str,
-    scenario: Scenario | None,
+    scenario=None,
     action: str | None = None,
     speedup: float = 1.0,
     extra: dict | None = None,
+    base=None,
 ) -> Path:
-    """The companion's config for one run: the shipped defaults, the run's runway, the
-    vehicle's profile and action, the scenario's period of day (SITL's UTC is the wall clock),
-    and staleness timeouts of 2.5 s when the simulation runs faster than real time (the jitter
-    of a sped-up link; 1 s at speed-up 1). ``extra`` overrides sections (e.g. policy)."""
+    """The companion's config for one run: ``base`` (a MonitorConfig; default the shipped
+    defaults) with the run's path (a Runway, or a Track written inline), the vehicle's profile
+    and action, the scenario's period of day (SITL's UTC is the wall clock) and, for an ADS
+    scenario, its weather and intensity, and staleness timeouts of 2.5 s when the simulation
+    runs faster than real time (the jitter of a sped-up link; 1 s at speed-up 1). ``extra``
+    overrides sections (e.g. policy)."""
+    import dataclasses
+
     import yaml
 
     from companion.config import default_config, to_dict
 
-    d = to_dict(default_config())
-    d["runway"] = {
-        "name": runway.name,
-        "threshold": {"lat_deg": runway.threshold_lat_deg, "lon_deg": runway.threshold_lon_deg},
-        "heading_deg": math.degrees(runway.heading_rad),
-        "length_m": runway.length_m,
-        "width_m": runway.width_m,
-        "elevation_m": runway.elevation_m,
-    }
+    d = to_dict(dataclasses.replace(base or default_config(), runway=runway))
     profile, default_action = PROFILE[vehicle]
     d["action"] = {"profile": profile, "action": action or default_action}
     if scenario is not None:
         d["scenario"]["period"] = scenario.period.name.lower()
+        if hasattr(scenario, "weather"):
+            d["scenario"]["weather"] = scenario.weather.name.lower()
+            d["scenario"]["intensity_pct"] = float(scenario.intensity_pct)
     if speedup > 1.0:
         d["health"]["telemetry_timeout_s"] = 2.5
     merge_sections(d, extra)
@@ -287,25 +286,93 @@ class SitlSession:
         ``adaptation_from``: an earlier run's adaptation state (its ``cycles.adaptation.json``),
         which this run's companion continues from, as a companion that stays up across taxi
         runs (or restarts beside its log) does."""
-        from sim.sitl_driver import TaxiRun, drive, runway_for_start, start_driving
+        from sim.sitl_driver import TaxiRun, runway_for_start
 
-        g = self.gcs
-        assert g is not None, "session not started"
-        self.runs += 1
-        out = self._dir(f"run{self.runs:03d}")
-        self._settle()
-        pose = g.pose
+        out = self._begin_run()
+        pose = self.gcs.pose
         runway = runway_for_start(
             (pose.lat_deg, pose.lon_deg), pose.yaw_rad, scenario, RUN_UP_M[self.vehicle]
         )
         cfg = write_monitor_config(
             out / "run.yaml", runway, self.vehicle, scenario, action, self.speedup, config_extra
         )
+        run = TaxiRun(
+            self.gcs,
+            STICKS[self.vehicle],
+            scenario,
+            seed,
+            runway,
+            world=world,
+            max_s=max_s,
+            record_trace=record_trace,
+        )
+        if monitor and adaptation_from is not None and Path(adaptation_from).exists():
+            shutil.copyfile(adaptation_from, out / "cycles.adaptation.json")
+        return self._drive(
+            out, cfg, run, monitor, action_enabled, companion_args, record_tlog, before_run, max_s
+        )
+
+    def run_ads(
+        self,
+        scenario,
+        seed: int,
+        monitor: bool = True,
+        action_enabled: bool = True,
+        config_extra: dict | None = None,
+        companion_args: tuple[str, ...] = (),
+        max_s: float = 150.0,
+        record_trace: bool = False,
+        record_tlog: bool = False,
+    ) -> RunResult:
+        """One lap of the lane-keeping ADS (sim/sitl_ads.py) in ``scenario`` (an
+        sim.ads.scenarios.AdsScenario: weather and intensity; the start is the circuit's
+        straight, placed where the rover stands), the companion on configs/ads.yaml's settings
+        with that circuit (rover only: the ADS is a car)."""
+        from companion.ads_config import ads_config
+        from sim.sitl_ads import AdsRun, circuit_for_start
+
+        if self.vehicle != "rover":
+            raise SimError(f"the ADS is a car: run_ads needs the rover, not {self.vehicle!r}")
+        out = self._begin_run()
+        pose = self.gcs.pose
+        track = circuit_for_start((pose.lat_deg, pose.lon_deg), pose.yaw_rad)
+        cfg = write_monitor_config(
+            out / "run.yaml",
+            track,
+            self.vehicle,
+            scenario,
+            None,
+            self.speedup,
+            config_extra,
+            base=ads_config(),
+        )
+        run = AdsRun(
+            self.gcs, STICKS[self.vehicle], scenario, seed, track, max_s=max_s,
+            record_trace=record_trace,
+        )  # fmt: skip
+        return self._drive(
+            out, cfg, run, monitor, action_enabled, companion_args, record_tlog, None, max_s
+        )
+
+    def _begin_run(self) -> Path:
+        assert self.gcs is not None, "session not started"
+        self.runs += 1
+        out = self._dir(f"run{self.runs:03d}")
+        self._settle()
+        return out
+
+    def _drive(
+        self, out, cfg, run, monitor, action_enabled, companion_args, record_tlog, before_run,
+        max_s,
+    ) -> RunResult:  # fmt: skip
+        """Start the companion (``monitor``), drive ``run`` (a TaxiRun or an AdsRun) to its
+        end, stop the companion; what each side saw."""
+        from sim.sitl_driver import drive, start_driving
+
+        g = self.gcs
         comp = None
         n_texts = len(g.texts)
         hb_before = len(g.heartbeat_log)
-        if monitor and adaptation_from is not None and Path(adaptation_from).exists():
-            shutil.copyfile(adaptation_from, out / "cycles.adaptation.json")
         if monitor:
             args = (
                 (*companion_args, "--record", str(out / "run.tlog"))
@@ -327,16 +394,6 @@ class SitlSession:
                 raise SimError(f"companion exited at start:\n{comp.text()[-2000:]}")
             if before_run is not None:
                 before_run(self, comp)
-        run = TaxiRun(
-            g,
-            STICKS[self.vehicle],
-            scenario,
-            seed,
-            runway,
-            world=world,
-            max_s=max_s,
-            record_trace=record_trace,
-        )
         try:
             start_driving(g, self.vehicle)
             outcome = drive(g, run, wall_s=max(600.0, 3 * max_s / self.speedup + 120))
