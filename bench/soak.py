@@ -51,6 +51,11 @@ import numpy as np
 
 GOALS = {"crashes": 0, "rss_growth_mib": 5.0, "deadline_misses": 0, "p99_vs_first_hour": 0.20}
 REFERENCE_EVERY = 10  # control cycles between two timings of the reference workload
+# Each hour's CPU step times also go into a fixed log-spaced histogram (constant memory), so
+# that the first and the last QUARTER_H hours can be pooled: a p99 over ~20,000 cycles, where
+# one hour's ~3,300 leave its p99 to the 33 slowest cycles and the machine's tail.
+HIST_EDGES_MS = np.geomspace(0.01, 1000.0, 2001)  # 0.58 % wide bins
+QUARTER_H = 6
 _REST_S = 10.0
 
 
@@ -129,6 +134,18 @@ def _p99(xs: list[float]) -> float | None:
     return float(np.percentile(xs, 99)) if xs else None
 
 
+def hist_p99(counts: np.ndarray) -> float | None:
+    """The 99th percentile of the times counted in a HIST_EDGES_MS histogram (the upper edge of
+    the bin it falls in: at most 0.58 % high); None when empty or beyond the last edge."""
+    n = int(counts.sum())
+    if n == 0:
+        return None
+    k = int(np.searchsorted(np.cumsum(counts), 0.99 * n, side="left"))
+    if k == 0 or k > len(HIST_EDGES_MS) - 1:
+        return None
+    return float(HIST_EDGES_MS[k])
+
+
 class _Hour:
     """One simulated hour's counts; its step times are kept only until the hour ends."""
 
@@ -142,12 +159,16 @@ class _Hour:
         self.p99: float | None = None
         self.p99_cpu: float | None = None
         self.ref_median: float | None = None
+        self.hist_cpu = np.zeros(len(HIST_EDGES_MS) + 1, np.int64)  # under, bins..., over
 
     def close(self) -> None:
         """The hour is over: its p99s and the reference's median, and its step times freed
         (24 hours of them were ~5 MiB, counted in the RSS growth of the process that also runs
         the monitor)."""
         self.p99, self.p99_cpu = _p99(self.step_ms), _p99(self.step_cpu_ms)
+        if self.step_cpu_ms:
+            idx = np.searchsorted(HIST_EDGES_MS, self.step_cpu_ms, side="right")
+            self.hist_cpu += np.bincount(idx, minlength=len(self.hist_cpu))
         self.ref_median = float(np.median(self.ref_cpu_ms)) if self.ref_cpu_ms else None
         self.step_ms, self.step_cpu_ms, self.ref_cpu_ms = [], [], []
 
@@ -299,6 +320,11 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
     ok_norm = [p for p in p99_norm if p is not None]
     first_norm = ok_norm[0] if ok_norm else None
     worst_norm = max(abs(p / first_norm - 1.0) for p in ok_norm) if first_norm else None
+    q = min(QUARTER_H, len(hours_done) // 2)
+    pooled_first = pooled_last = None
+    if q:
+        pooled_first = hist_p99(sum(hh.hist_cpu for hh in hours_done[:q]))
+        pooled_last = hist_p99(sum(hh.hist_cpu for hh in hours_done[-q:]))
     start = rss_after_warmup if rss_after_warmup is not None else rss[0]
     growth = rss[-1] - start
     link = {}
@@ -346,6 +372,13 @@ def soak(hours: float, seed: int, cfg, forecasters, progress: bool = True) -> di
         "p99_normalised_max_relative_change_vs_first_hour": None
         if worst_norm is None
         else round(worst_norm, 3),
+        # the uptime trend with the tail pooled: CPU p99 of the first and of the last q hours
+        "pooled_hours": q,
+        "cycle_step_cpu_ms_p99_first_hours": pooled_first,
+        "cycle_step_cpu_ms_p99_last_hours": pooled_last,
+        "p99_last_over_first_hours": None
+        if not (pooled_first and pooled_last)
+        else round(pooled_last / pooled_first, 3),
         "ground_station_texts_per_hour": [hh.gcs_texts for hh in hours_done],
         "ground_station_texts_by_kind": _merge([hh.alerts for hh in per_hour]),
         "faults_injected": faults_n,

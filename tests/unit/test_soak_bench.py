@@ -67,3 +67,28 @@ def test_the_soak_times_the_reference_and_reports_the_normalised_p99():
     (p99,) = out["cycle_step_cpu_ms_p99_per_hour"]
     assert ref > 0 and norm == pytest.approx(p99 / ref, rel=0.01)
     assert out["goals"]["p99_normalised_within_20_percent_of_first_hour"] is True  # one hour
+
+
+def test_the_pooled_p99_comes_from_the_hourly_histograms():
+    """Rule: the hours' CPU step times survive their hour only as counts in fixed log bins,
+    and the p99 of pooled hours read from the summed counts is the exact p99 of the pooled
+    times to within one bin (0.58 %)."""
+    import numpy as np
+
+    from bench.soak import hist_p99
+
+    rng = np.random.default_rng(3)
+    hours = []
+    pooled = []
+    for _ in range(3):
+        h = _Hour()
+        xs = rng.lognormal(0.5, 0.4, 3000).tolist()
+        h.step_ms.extend(xs)
+        h.step_cpu_ms.extend(xs)
+        pooled += xs
+        h.close()
+        hours.append(h)
+    got = hist_p99(sum(h.hist_cpu for h in hours))
+    exact = float(np.percentile(pooled, 99))
+    assert exact <= got <= exact * 1.0059
+    assert hist_p99(np.zeros_like(hours[0].hist_cpu)) is None
