@@ -42,6 +42,7 @@ from sim.ads.scenarios import AdsScenario
 from sim.ads.steering import SteeringEstimator
 from sim.ads.world import AdsConfig
 from sim.errors import SimError
+from sim.sitl_driver import RunClock, action_seen, close_intervals, mark_interval
 from sim.sitl_gcs import GroundStation, Pose
 from sim.sitl_sticks import SpeedLoop, SticksSpec
 
@@ -105,7 +106,7 @@ class AdsOutcome:
     max_abs_cte_m: float = 0.0
     estimates: int = 0
     failures: dict = field(default_factory=dict)  # the estimator's failure onsets by kind
-    action: str | None = None  # "hold" / "disarm" as the vehicle's HEARTBEAT showed it
+    action: str | None = None  # "hold" / "disarm" / "manual" as the vehicle's HEARTBEAT showed it
     action_s: float | None = None
     action_speed_mps: float | None = None
     action_cte_m: float | None = None
@@ -127,7 +128,7 @@ class AdsOutcome:
         return d
 
 
-class AdsRun:
+class AdsRun(RunClock):
     """One ADS run of ``scenario`` / ``seed`` on ``track`` driven through ``gcs`` (module
     doc); the interface of sim.sitl_driver.TaxiRun (``step``, ``done``, ``t``, ``out``)."""
 
@@ -150,23 +151,14 @@ class AdsRun:
         self.run_up_m = run_up_m
         self.max_s, self.linger_s, self.record_trace = max_s, linger_s, record_trace
         self.cursor = track.cursor()
-        self.estimator = SteeringEstimator(
-            cfg.steering,
-            np.array([int(scenario.weather)]),
-            np.array([scenario.intensity_pct]),
-            seed,
-            np.array([0]),
-        )
+        weather, intensity = np.array([int(scenario.weather)]), np.array([scenario.intensity_pct])
+        self.estimator = SteeringEstimator(cfg.steering, weather, intensity, seed, np.array([0]))
         # The camera runs during the run-up too (a monitor that hears no estimator reports it
         # silent): its estimates then come from a second stream, (seed, index 1), so that the
         # run's own draws start at world time 0 as in the ADS world. They go out, but the
         # run-up steers on the road's heading.
         self.runup_estimator = SteeringEstimator(
-            cfg.steering,
-            np.array([int(scenario.weather)]),
-            np.array([scenario.intensity_pct]),
-            seed,
-            np.array([1]),
+            cfg.steering, weather, intensity, seed, np.array([1])
         )
         self._runup_next_s: float | None = None
         self.speed_loop = SpeedLoop(sticks)
@@ -183,18 +175,6 @@ class AdsRun:
         self.out = AdsOutcome(
             sticks.vehicle, seed, scenario.weather.name.lower(), scenario.intensity_pct
         )
-
-    @property
-    def started(self) -> bool:
-        return self.t0_sim is not None
-
-    @property
-    def t(self) -> float:
-        return -1.0 if self.t0_sim is None else self.gcs.sim_s - self.t0_sim
-
-    @property
-    def done(self) -> bool:
-        return self._ended_s is not None and self.t >= self._ended_s + self.linger_s
 
     def step(self, pose: Pose) -> None:
         along, cte = self.cursor.project(pose.lat_deg, pose.lon_deg)
@@ -271,22 +251,12 @@ class AdsRun:
                 o.first_cte_violation_s = round(t, 3)
             if o.first_departure_s is None and c > self.off_road_m:
                 o.first_departure_s = round(t, 3)
-            iv = o.violations["cte"]
-            on = c >= CTE_THR_M
-            if on and (not iv or iv[-1][1] is not None):
-                iv.append([round(t, 3), None])
-            elif not on and iv and iv[-1][1] is None:
-                iv[-1][1] = round(t, 3)
+            mark_interval(o.violations["cte"], c >= CTE_THR_M, t)
             self._speed_sum += pose.speed_mps
             self._speed_n += 1
         o.duration_s = round(t, 3)
         o.distance_m = round(self.progress - self.run_up_m, 2)
-        s = self.sticks
-        action = None
-        if g.armed is False:
-            action = "disarm"
-        elif s.hold_mode is not None and g.mode == s.hold_mode:
-            action = "hold"
+        action = action_seen(g, self.sticks)
         if action and o.action is None and self._ended_s is None:
             o.action, o.action_s = action, round(t, 3)
             o.action_speed_mps = round(pose.speed_mps, 3)
@@ -304,7 +274,5 @@ class AdsRun:
     def _end(self, t: float, why: str) -> None:
         self._ended_s = t
         self.out.ended_by = why
-        iv = self.out.violations["cte"]
-        if iv and iv[-1][1] is None:
-            iv[-1][1] = round(t, 3)
+        close_intervals(self.out.violations["cte"], t)
         self.out.mean_speed_mps = round(self._speed_sum / max(1, self._speed_n), 3)

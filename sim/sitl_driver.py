@@ -136,7 +136,56 @@ class RunOutcome:
         return d
 
 
-class TaxiRun:
+class RunClock:
+    """The clock of one run driven on SITL's poses (TaxiRun, sim/sitl_ads.py's AdsRun): world
+    time 0 at ``t0_sim`` (simulated s), over ``linger_s`` after ``_ended_s``."""
+
+    gcs: GroundStation
+    t0_sim: float | None
+    _ended_s: float | None
+    linger_s: float
+
+    @property
+    def started(self) -> bool:
+        return self.t0_sim is not None
+
+    @property
+    def t(self) -> float:
+        """World time (s since the run started); negative during the run-up."""
+        return -1.0 if self.t0_sim is None else self.gcs.sim_s - self.t0_sim
+
+    @property
+    def done(self) -> bool:
+        return self._ended_s is not None and self.t >= self._ended_s + self.linger_s
+
+
+def mark_interval(intervals: list, on: bool, t: float) -> None:
+    """Extend the [start, end] intervals of a condition with its state at ``t`` (an open
+    interval's end is None)."""
+    if on and (not intervals or intervals[-1][1] is not None):
+        intervals.append([round(t, 3), None])
+    elif not on and intervals and intervals[-1][1] is None:
+        intervals[-1][1] = round(t, 3)
+
+
+def close_intervals(intervals: list, t: float) -> None:
+    if intervals and intervals[-1][1] is None:
+        intervals[-1][1] = round(t, 3)
+
+
+def action_seen(gcs: GroundStation, sticks: SticksSpec) -> str | None:
+    """What the vehicle's HEARTBEAT shows of a monitor's action: "disarm", "hold", "manual"
+    (MANUAL when the vehicle drives in another mode), or None."""
+    if gcs.armed is False:
+        return "disarm"
+    if sticks.hold_mode is not None and gcs.mode == sticks.hold_mode:
+        return "hold"
+    if gcs.mode == sticks.manual_mode and sticks.manual_mode != sticks.drive_mode:
+        return "manual"
+    return None
+
+
+class TaxiRun(RunClock):
     """One taxi run of ``scenario`` / ``seed`` driven through ``gcs`` (module doc).
 
     ``runway``: the run's frame (see :func:`runway_for_start`). ``step(pose)`` is called for
@@ -201,20 +250,6 @@ class TaxiRun:
             scenario.period.name.lower(),
             scenario.cloud.name.lower(),
         )
-
-    # -- state ------------------------------------------------------------------------------------
-    @property
-    def started(self) -> bool:
-        return self.t0_sim is not None
-
-    @property
-    def t(self) -> float:
-        """World time (s since the run started); negative during the run-up."""
-        return -1.0 if self.t0_sim is None else self.gcs.sim_s - self.t0_sim
-
-    @property
-    def done(self) -> bool:
-        return self._ended_s is not None and self.t >= self._ended_s + self.linger_s
 
     # -- the loop ---------------------------------------------------------------------------------
     def step(self, pose: Pose) -> None:
@@ -314,16 +349,12 @@ class TaxiRun:
             if o.first_he_violation_s is None and h >= HE_THR_DEG:
                 o.first_he_violation_s = round(t, 3)
             for req, on in (("cte", c >= CTE_THR_M), ("he", h >= HE_THR_DEG)):
-                iv = o.violations[req]
-                if on and (not iv or iv[-1][1] is not None):
-                    iv.append([round(t, 3), None])
-                elif not on and iv and iv[-1][1] is None:
-                    iv[-1][1] = round(t, 3)
+                mark_interval(o.violations[req], on, t)
             self._speed_sum += pose.speed_mps
             self._speed_n += 1
         o.duration_s = round(t, 3)
         o.distance_m = round(along - self.cfg.start_along_m, 2)
-        action = self._action_seen() if self._ended_s is None else None
+        action = action_seen(g, self.sticks) if self._ended_s is None else None
         if action and o.action is None:
             o.action, o.action_s = action, round(t, 3)
             o.action_speed_mps = round(pose.speed_mps, 3)
@@ -358,16 +389,6 @@ class TaxiRun:
                 )
             )
 
-    def _action_seen(self) -> str | None:
-        g, s = self.gcs, self.sticks
-        if g.armed is False:
-            return "disarm"
-        if s.hold_mode is not None and g.mode == s.hold_mode:
-            return "hold"
-        if g.mode == s.manual_mode and s.manual_mode != s.drive_mode:
-            return "manual"
-        return None
-
     def _end(self, t: float, why: str) -> None:
         import time
 
@@ -375,8 +396,7 @@ class TaxiRun:
         o = self.out
         o.ended_by = why
         for iv in o.violations.values():
-            if iv and iv[-1][1] is None:
-                iv[-1][1] = round(t, 3)
+            close_intervals(iv, t)
         o.mean_speed_mps = round(self._speed_sum / max(1, self._speed_n), 3)
         wall = time.monotonic() - self._wall0 if self._wall0 else 0.0
         o.sim_per_wall = round((self.gcs.sim_s - self._sim0) / wall, 2) if wall > 0 else 0.0
