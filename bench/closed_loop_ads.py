@@ -15,6 +15,9 @@ identical until the first action request, so the world is replayed with the HOLD
 request (sim_driver.world_outcome). ``--sweep`` scores other intervention rules on the same
 recordings (``--save-recordings`` / ``--recordings`` keep them).
 
+Each run's monitor is told that run's weather and intensity (its forecaster's static inputs),
+as an operator configures them for a drive.
+
 Definitions:
 - departure: the car completely off the road (|cte| > 6.5 m + half the car), the event the
   simulator resets; preventable when it happens at or after ``--min-forecastable`` s (the
@@ -42,10 +45,23 @@ from bench.closed_loop import EARLY_S, wilson_ci95
 from models.alarm_events import poisson_rate_ci95
 
 
+def told_the_weather(cfg, scenario):
+    """The monitor config of one run: ``cfg`` with the run's weather and intensity in its
+    ``scenario`` section, as the operator (or a weather service) sets them for each drive. The
+    forecaster takes them as static inputs; told fog 90 % on a clear day (configs/ads.yaml's
+    example), the shipped model's q0.995 put every clear-weather car 7 m off the centre in 3 s
+    and the bench stopped two thirds of the clear runs (found 2026-12-18)."""
+    sc = dataclasses.replace(
+        cfg.scenario, weather=scenario.weather, intensity_pct=float(scenario.intensity_pct)
+    )
+    return dataclasses.replace(cfg, scenario=sc)
+
+
 def record_runs(cfg, forecasters, scenarios, seed0: int, max_s: float, progress=True) -> list:
     """The warnings-only arm of every run with its per-cycle policy inputs (bench.policy_sweep
-    ``record``): [(seed, scenario, run, rows)]. The expensive part; a policy is then scored on
-    these without re-running the monitor (the world never felt it)."""
+    ``record``): [(seed, scenario, run, rows)], each run's monitor told its weather
+    (:func:`told_the_weather`). The expensive part; a policy is then scored on these without
+    re-running the monitor (the world never felt it)."""
     from bench.policy_sweep import record
 
     recs = []
@@ -56,7 +72,7 @@ def record_runs(cfg, forecasters, scenarios, seed0: int, max_s: float, progress=
         it = tqdm(it, total=len(scenarios), desc="ADS closed loop", file=sys.stderr)
     for i, sc in it:
         seed = seed0 + i
-        run, rows = record(seed, sc, cfg, forecasters, max_s=max_s)
+        run, rows = record(seed, sc, told_the_weather(cfg, sc), forecasters, max_s=max_s)
         recs.append((seed, sc, run, rows))
     return recs
 

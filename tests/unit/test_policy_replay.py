@@ -63,3 +63,23 @@ def test_the_recorded_stop_lead_is_what_times_the_request(recorded):
     _al, first_with, _n = replay_policy(rows, pol)
     assert first_with is not None
     assert first_without is None or first_without[0] > first_with[0] + 0.05
+
+
+def test_each_ads_run_s_monitor_is_told_that_run_s_weather():
+    """Rule: the ADS bench's monitor forecasts with the run's own weather and intensity (the
+    forecaster's static inputs), not configs/ads.yaml's example (fog 90 %). On a clear day the
+    shipped model then sees no breach ahead and never asks for the HOLD; told fog 90 % it put
+    the car 7 m off the centre within 3 s at q0.995 and stopped it (before the fix)."""
+    from bench.closed_loop_ads import record_runs, told_the_weather
+    from companion.app import load_forecasters
+    from sim.ads.scenarios import AdsScenario
+
+    cfg = ads_config()  # fog 90 %
+    clear = AdsScenario(Weather.CLEAR, 0.0, 0.2)
+    told = told_the_weather(cfg, clear)
+    assert told.scenario.weather is Weather.CLEAR and told.scenario.intensity_pct == 0.0
+    fc, _ = load_forecasters(cfg, False)  # the shipped default:ads
+    ((_seed, _sc, run, rows),) = record_runs(cfg, fc, [clear], 90000, 40.0, progress=False)
+    assert run.max_abs_cte_m < 1.0
+    assert any(per[Requirement.CTE][0] is not None for _t, _a, per, _n in rows)  # it forecast
+    assert not run.outcomes and not [a for a in run.alerts if a.requirement == "cte"]
