@@ -276,3 +276,62 @@ class AdsRun(RunClock):
         self.out.ended_by = why
         close_intervals(self.out.violations["cte"], t)
         self.out.mean_speed_mps = round(self._speed_sum / max(1, self._speed_n), 3)
+
+
+# -- CLI --------------------------------------------------------------------------------------
+def main(argv=None) -> int:
+    """`python -m sim.sitl_ads`: one ADS lap against a running ArduRover SITL (module doc)."""
+    import argparse
+    import json
+    import sys
+
+    from companion.scenario import Weather
+    from sim.sitl_driver import drive, start_driving
+    from sim.sitl_session import prepare_vehicle, write_monitor_config
+    from sim.sitl_sticks import STICKS
+
+    p = argparse.ArgumentParser(prog="python -m sim.sitl_ads", description=__doc__.split("\n")[0])
+    p.add_argument("--conn", required=True, help="SITL serial0, e.g. tcp:127.0.0.1:5760")
+    p.add_argument("--weather", choices=[w.name.lower() for w in Weather], default="fog")
+    p.add_argument("--intensity", type=float, default=90.0, help="weather intensity, %% (90)")
+    p.add_argument("--seed", type=int, default=6, help="the estimator's seed")
+    p.add_argument("--max-s", type=float, default=150.0, help="longest run, simulated s")
+    p.add_argument("--write-config", metavar="OUT.yaml", help="write the run's monitor config here")
+    p.add_argument(
+        "--wait-companion", type=float, default=0.0, metavar="S",
+        help="before driving, wait up to S wall seconds for a companion's HEARTBEAT",
+    )  # fmt: skip
+    p.add_argument("--json", action="store_true", help="print the outcome as one JSON object")
+    args = p.parse_args(argv)
+    if not 0.0 <= args.intensity <= 100.0:
+        p.error(f"--intensity {args.intensity}: expected 0..100")
+    w = Weather[args.weather.upper()]
+    scenario = AdsScenario(w, 0.0 if w is Weather.CLEAR else args.intensity)
+    try:
+        from companion.ads_config import ads_config
+
+        with GroundStation(args.conn) as gcs:
+            prepare_vehicle(gcs, "rover")
+            pose = gcs.pose
+            track = circuit_for_start((pose.lat_deg, pose.lon_deg), pose.yaw_rad)
+            if args.write_config:
+                write_monitor_config(args.write_config, track, "rover", scenario, base=ads_config())
+            if args.wait_companion > 0:
+                print("waiting for the companion's HEARTBEAT on serial0 ...", flush=True)
+                gcs.wait_until(
+                    lambda: any(v[0] == 18 for v in gcs.heartbeats.values()),
+                    wall_s=args.wait_companion,
+                    what="a companion HEARTBEAT",
+                )
+            run = AdsRun(gcs, STICKS["rover"], scenario, args.seed, track, max_s=args.max_s)
+            start_driving(gcs, "rover")
+            out = drive(gcs, run)
+    except SimError as exc:
+        sys.stderr.write(f"sim.sitl_ads: error: {exc}\n")
+        return 2
+    print(json.dumps(out.to_dict()) if args.json else out)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
