@@ -65,6 +65,16 @@ class LinkSpec:
         return self.pymavlink_device()
 
 
+def free_udp_port() -> int:
+    """A UDP port on 127.0.0.1 that is free now (the OS picks it), for a link to listen on in
+    tests and SITL sessions; another process may take it before it is bound."""
+    import socket
+
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
 def _port(text: str, raw: str) -> int:
     if not text.isdigit() or not 1 <= int(text) <= 65535:
         raise ConnectionStringError(

@@ -22,7 +22,6 @@ import json
 import os
 import shutil
 import signal
-import socket
 import subprocess
 import sys
 import tempfile
@@ -32,6 +31,7 @@ from pathlib import Path
 
 from companion.scenario import Scenario
 from geometry import Centerline
+from mavlink_io.connection import free_udp_port
 from sim.errors import SimError
 from sim.sitl import SitlConfig, SitlProcess
 from sim.sitl_gcs import MSG_SIMSTATE, GroundStation, SitlTimeout
@@ -45,12 +45,6 @@ GCS_RATES_HZ = {MSG_SIMSTATE: 20.0, 30: 20.0, 33: 10.0, 0: 10.0}
 RUN_UP_M = {"rover": 12.0, "plane": 14.0}  # straight run-up from rest to 5 m/s (measured)
 PROFILE = {"rover": ("ardupilot-rover", "hold"), "plane": ("ardupilot-plane", "manual")}
 EKF_READY = "is using GPS"
-
-
-def free_udp_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def bench_scenarios(n: int, seed0: int, start_limit: float | None = 4.0) -> list[Scenario]:

@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import json
 import os
-import socket
 import subprocess
 import sys
 import threading
@@ -13,14 +12,10 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
+from mavlink_io.connection import free_udp_port
+
 ENV = {**os.environ, "MAVLINK20": "1", "OMP_NUM_THREADS": "1", "MPLBACKEND": "Agg"}
 SPEEDUP = 6.0
-
-
-def free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def write_config(path: Path, profile: str = "ardupilot-rover", he: bool = True) -> Path:
@@ -71,7 +66,7 @@ def run_live(
     """Monitor (`companion --conn udpin`) and emulator (`companion sim --conn udpout`) as two
     processes; ``inject(port, wait_for)`` runs in this process while they do (extra traffic;
     ``wait_for(text)`` blocks until the monitor printed a line containing ``text``)."""
-    port = free_port()
+    port = free_udp_port()
     summary, log = tmp / "summary.json", tmp / "cycles.jsonl"
     mon_cmd = [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}"]
     mon_cmd += ["--config", str(config), "--test-forecaster", "--time-scale", str(speedup)]

@@ -3,11 +3,10 @@
 import math
 
 import pytest
-from emulator_harness import free_udp_port
 
 from companion.scenario import CloudCover, PeriodOfDay, Scenario
 from mavlink_io.commands import arm_disarm_command, set_mode_command
-from mavlink_io.connection import MavlinkLink
+from mavlink_io.connection import MavlinkLink, free_udp_port
 from mavlink_io.messages import CommandAck
 from mavlink_io.profiles import AutopilotProfile
 from sim.emulator import Emulator, EmulatorConfig

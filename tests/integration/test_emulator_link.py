@@ -4,10 +4,11 @@ import subprocess
 import sys
 
 import pytest
-from emulator_harness import ROOT, Companion, emulator_process, finish, free_udp_port
+from emulator_harness import ROOT, Companion, emulator_process, finish
 
 from geometry import KMWH_04
 from mavlink_io.commands import CommandTransaction, MavResult, set_mode_command
+from mavlink_io.connection import free_udp_port
 from mavlink_io.messages import CommandAck, CommandLong, Heartbeat, NamedValueFloat
 from mavlink_io.samples import EstimatorOutput, GpsStatus, PositionFix, VehicleState
 from mavlink_io.statustext import Severity, StatusTextSender

@@ -1,9 +1,10 @@
 """MavlinkSession (the companion's assembled link) against the emulator, stepped by hand."""
 
 import pytest
-from emulator_harness import emulator_thread, free_udp_port
+from emulator_harness import emulator_thread
 
 from mavlink_io.commands import CommandTransaction, MavResult, set_mode_command
+from mavlink_io.connection import free_udp_port
 from mavlink_io.profiles import AutopilotProfile
 from mavlink_io.samples import EstimatorOutput, PositionFix, VehicleState
 from mavlink_io.session import MavlinkSession, SessionConfig

@@ -14,11 +14,11 @@ import sys
 
 import pytest
 from _live_util import ENV, run_live, write_config
-from emulator_harness import ROOT, emulator_thread, free_udp_port
+from emulator_harness import ROOT, emulator_thread
 
 from mavlink_io import messages as m
 from mavlink_io.commands import CommandError, run_command, set_mode_command
-from mavlink_io.connection import MavlinkLink
+from mavlink_io.connection import MavlinkLink, free_udp_port
 from mavlink_io.profiles import AutopilotProfile
 from mavlink_io.signing import sign_encoder
 from mavlink_io.statustext import Severity

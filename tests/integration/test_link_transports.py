@@ -247,12 +247,12 @@ def test_sigkill_mid_run_leaves_readable_logs_and_the_restart_keeps_them(tmp_pat
     0.5 s, the MCAP unchunked); restarted with the same paths (systemd Restart=on-failure) it
     keeps them as .1 files instead of overwriting them."""
     sys.path.insert(0, str(Path(__file__).parent))
-    from _live_util import ENV, free_port, write_config
+    from _live_util import ENV, free_udp_port, write_config
 
     from companion.cyclelog import read_cycle_log
     from replay.sources import make_source
 
-    port = free_port()
+    port = free_udp_port()
     cfg = write_config(tmp_path / "m.yaml")
     log, tlog, mcap = tmp_path / "cycles.jsonl", tmp_path / "run.tlog", tmp_path / "run.mcap"
     mon_cmd = [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}",

@@ -8,7 +8,7 @@ import sys
 import time
 
 import pytest
-from _live_util import ENV, free_port
+from _live_util import ENV, free_udp_port
 
 pytestmark = [pytest.mark.integration, pytest.mark.timeout(60)]
 
@@ -43,7 +43,7 @@ def test_missing_config_file_is_one_line_and_status_2(tmp_path):
 
 @pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
 def test_signal_ends_the_monitor_cleanly_with_a_summary_line(tmp_path, sig):
-    port = free_port()
+    port = free_udp_port()
     log = tmp_path / "c.jsonl"
     p = subprocess.Popen(
         [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}"]
@@ -77,7 +77,7 @@ def test_adaptation_state_is_kept_beside_the_log_and_continued_after_a_restart(t
     import json
 
     log = tmp_path / "c.jsonl"
-    base = ("--conn", f"udpin:127.0.0.1:{free_port()}", "--test-forecaster", "--log", str(log))
+    base = ("--conn", f"udpin:127.0.0.1:{free_udp_port()}", "--test-forecaster", "--log", str(log))
     r = _companion(*base, "--max-seconds", "1")
     assert r.returncode == 0, r.stderr
     state = log.with_suffix(".adaptation.json")

@@ -11,9 +11,10 @@ import threading
 import time
 
 import pytest
-from emulator_harness import Companion, emulator_process, finish, free_udp_port
+from emulator_harness import Companion, emulator_process, finish
 
 from geometry import KMWH_04
+from mavlink_io.connection import free_udp_port
 from mavlink_io.identity import companion_heartbeat
 from mavlink_io.samples import PositionFix
 from mavlink_io.statustext import Severity, StatusTextSender

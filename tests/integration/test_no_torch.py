@@ -15,7 +15,7 @@ import time
 from pathlib import Path
 
 import pytest
-from _live_util import ENV, free_port, write_config
+from _live_util import ENV, free_udp_port, write_config
 
 pytestmark = pytest.mark.integration
 
@@ -92,7 +92,7 @@ def test_demo_runs_without_torch(tmp_path):
 
 def test_live_monitor_beside_the_emulator_runs_without_torch(tmp_path):
     env, log = _env(tmp_path)
-    port, speedup = free_port(), 6.0
+    port, speedup = free_udp_port(), 6.0
     summary = tmp_path / "summary.json"
     mon_cmd = [sys.executable, "-m", "cli", "--conn", f"udpin:127.0.0.1:{port}"]
     mon_cmd += ["--config", str(write_config(tmp_path / "monitor.yaml"))]

@@ -1,10 +1,14 @@
 """Connection strings as users type them."""
 
-import socket
-
 import pytest
 
-from mavlink_io.connection import LinkKind, LinkSpec, MavlinkLink, parse_connection_string
+from mavlink_io.connection import (
+    LinkKind,
+    LinkSpec,
+    MavlinkLink,
+    free_udp_port,
+    parse_connection_string,
+)
 from mavlink_io.errors import ConnectionStringError, MavlinkIOError
 
 
@@ -52,15 +56,9 @@ def test_bad_connection_strings_raise_a_message_naming_the_problem(text, needle)
     assert repr(text) in str(exc.value) or needle == "empty"
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_link_source_system_can_be_learnt_after_opening():
     with MavlinkLink(
-        f"udpin:127.0.0.1:{_free_port()}", source_system=1, source_component=191
+        f"udpin:127.0.0.1:{free_udp_port()}", source_system=1, source_component=191
     ) as link:
         link.set_source_system(42)
         assert link.source_system == 42
@@ -70,4 +68,4 @@ def test_link_source_system_can_be_learnt_after_opening():
 
 def test_link_rejects_pymavlink_default_zero_component():
     with pytest.raises(MavlinkIOError, match="source_component=0"):
-        MavlinkLink(f"udpin:127.0.0.1:{_free_port()}", source_system=1, source_component=0)
+        MavlinkLink(f"udpin:127.0.0.1:{free_udp_port()}", source_system=1, source_component=0)

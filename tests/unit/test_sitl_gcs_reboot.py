@@ -8,25 +8,19 @@ GPS, and ArduRover's speed loop drove 8-16 m/s in circles (tests/sitl/test_link_
 
 from __future__ import annotations
 
-import socket
 import time
 
 import pytest
 
+from mavlink_io.connection import free_udp_port
 from sim.sitl_gcs import GroundStation, SitlTimeout
 
 EKF_TEXT = b"EKF3 IMU0 is using GPS"
 
 
-def _free_port() -> int:
-    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 @pytest.fixture
 def pair():
-    port = _free_port()
+    port = free_udp_port()
     gcs = GroundStation(f"udpin:127.0.0.1:{port}")
     # the 'autopilot': plain pymavlink (SIMSTATE is a message our mavlink_io only receives)
     from pymavlink import mavutil
