@@ -117,9 +117,8 @@ class AdsOutcome:
     max_step_gap_s: float = 0.0  # as TaxiRun's: a starved driver is not the study's car
     stalls: int = 0
     violations: dict = field(default_factory=lambda: {"cte": []})
-    trace: list = field(
-        default_factory=list, repr=False
-    )  # (t, along, cte, speed, sa_est deg, mode)
+    # (t, along, cte, speed, sa_est deg, mode) per step, with record_trace
+    trace: list = field(default_factory=list, repr=False)
 
     def to_dict(self, trace: bool = False) -> dict:
         d = asdict(self)
