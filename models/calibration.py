@@ -139,6 +139,29 @@ def coverage(y: np.ndarray, q: np.ndarray, levels) -> dict[float, float]:
     return {float(lv): float(v) for lv, v in zip(levels, hit.mean(0), strict=True)}
 
 
+def coverage_ci95(
+    y: np.ndarray, q: np.ndarray, levels, episode: np.ndarray, n_boot: int = 1000, seed: int = 0
+) -> dict[float, tuple[float, float]]:
+    """95 % interval of each level's coverage (:func:`coverage`) by resampling whole episodes
+    (percentile bootstrap): windows of one episode overlap and share its conditions, so the
+    episode, not the window, is the unit that is drawn independently (module docstring). How
+    closely a held-out set can check "coverage within 1 point of q" is this interval's width.
+    ``episode`` (N,) the windows' episode ids."""
+    y = np.asarray(y, np.float64)[..., None]
+    hit = (y <= np.asarray(q, np.float64)).sum(1).astype(np.float64)  # (N, Q) over the steps
+    _, inv = np.unique(np.asarray(episode), return_inverse=True)
+    n_ep = int(inv.max()) + 1 if inv.size else 0
+    if n_ep == 0:
+        return {float(lv): (math.nan, math.nan) for lv in levels}
+    hits = np.stack([np.bincount(inv, hit[:, j], n_ep) for j in range(hit.shape[1])], 1)
+    cells = np.bincount(inv, minlength=n_ep).astype(np.float64) * y.shape[1]
+    rng = np.random.default_rng(seed)
+    w = rng.multinomial(n_ep, np.full(n_ep, 1.0 / n_ep), size=n_boot).astype(np.float64)
+    boot = (w @ hits) / (w @ cells)[:, None]  # (n_boot, Q)
+    lo, hi = np.percentile(boot, [2.5, 97.5], axis=0)
+    return {float(lv): (float(a), float(b)) for lv, a, b in zip(levels, lo, hi, strict=True)}
+
+
 def conformal_offsets(scores: np.ndarray, levels) -> np.ndarray:
     """Per (step, level) the ``ceil((n + 1) q)``-th smallest score; ``scores`` (n, h, Q) =
     y - qhat. Shape (h, Q). Needs n >= 1 / (1 - max(levels)) - 1 windows for the top level."""

@@ -21,8 +21,9 @@ on the validation part; persistence forecasts the current value for every step a
 least the forecaster's (at ``alarm_quantile``), for an F3 comparison at an equal lead time.
 
 ``coverage``: the empirical coverage per quantile level (share of (window, step) with
-y <= the forecast quantile): ``{"raw": {...}}``, and for a calibrated forecaster
-(models/calibration.py) also ``"calibrated"``, with ``calibration`` (its data's description)
+y <= the forecast quantile): ``{"raw": {...}, "raw_ci95": {...}}`` (the interval from
+resampling whole test episodes: how precisely this test set measures it), and for a calibrated
+forecaster (models/calibration.py) also ``"calibrated"`` and ``"calibrated_ci95"``, with ``calibration`` (its data's description)
 and ``violation_raw`` (the violation metrics before calibration; ``violation`` is always the
 forecaster as given, i.e. calibrated).
 
@@ -41,7 +42,7 @@ import numpy as np
 
 from models.alarm_events import Timeline, alarm_event_metrics, intervals
 from models.api import Forecaster
-from models.calibration import CalibratedForecaster, coverage
+from models.calibration import CalibratedForecaster, coverage, coverage_ci95
 from models.metrics import ViolationMetrics, q_risk, violation_metrics
 from models.windowing import Part, WindowArrays, make_windows
 
@@ -155,6 +156,10 @@ def _rounded(cov: dict[float, float]) -> dict[str, float]:
     return {qkey(q): round(v, 6) for q, v in cov.items()}
 
 
+def _interval(ci: dict[float, tuple[float, float]]) -> dict[str, list[float]]:
+    return {qkey(q): [round(a, 6), round(b, 6)] for q, (a, b) in ci.items()}
+
+
 def _events(dataset, w: WindowArrays, warn, target: str, h: int, dt_s: float) -> dict:
     tl = timelines(dataset, w, warn, target, h, dt_s)
     return alarm_event_metrics(tl, {target: h * dt_s})[target].to_json()
@@ -237,8 +242,10 @@ def evaluate(
     extra = {"reactive_lead_matched": matched.to_json(), "events": events}
     levels = spec.quantiles
     cov = {"raw": _rounded(coverage(test.y_future, raw_pred, levels))}
+    cov["raw_ci95"] = _interval(coverage_ci95(test.y_future, raw_pred, levels, test.episode))
     if cal:
         cov["calibrated"] = _rounded(coverage(test.y_future, pred, levels))
+        cov["calibrated_ci95"] = _interval(coverage_ci95(test.y_future, pred, levels, test.episode))
         extra["calibration"] = {"method": cal.calibration.method, **cal.calibration.data}
         extra["violation_raw"] = {
             qkey(q): violation_metrics(

@@ -140,11 +140,35 @@ def test_evaluate_reports_coverage_before_and_after_and_both_violation_metrics()
     fc = CalibratedForecaster(TooNarrow(), fit(TooNarrow(), CAL, Part.TEST))
     d = json.loads(evaluate(fc, TEST).to_json())
     cov = d["coverage"]
-    assert set(cov) == {"raw", "calibrated"} and list(cov["raw"]) == [repr(q) for q in QUANTILES]
+    assert set(cov) == {"raw", "calibrated", "raw_ci95", "calibrated_ci95"}
+    assert list(cov["raw"]) == [repr(q) for q in QUANTILES]
+    for k in ("raw", "calibrated"):  # each coverage inside its own episode-bootstrap interval
+        for q, (lo, hi) in cov[k + "_ci95"].items():
+            assert lo <= cov[k][q] <= hi, (k, q)
     assert abs(cov["calibrated"]["0.95"] - 0.95) < abs(cov["raw"]["0.95"] - 0.95)
     assert set(d["violation_raw"]) == set(d["violation"]) == {"0.5", "0.95", "0.975", "0.995"}
     assert d["calibration"]["method"] == "split-conformal-cqr"
     assert "calibrated" not in json.loads(evaluate(TooNarrow(), TEST).to_json())["coverage"]
+
+
+def test_coverage_interval_resamples_episodes_not_windows():
+    """Rule: the interval's unit is the episode. 40 episodes of 50 windows, each episode
+    either all covered or all not (its windows are one draw): the interval is as wide as 40
+    draws give (about +-15 points at 50 %), not as narrow as 2,000 independent windows would
+    (+-2 points); and an episode id per window is all it needs."""
+    from models.calibration import coverage_ci95
+
+    rng = np.random.default_rng(1)
+    covered = rng.random(40) < 0.5
+    episode = np.repeat(np.arange(40), 50)
+    y = np.where(np.repeat(covered, 50), -1.0, 1.0)[:, None]  # (N, h = 1)
+    q = np.zeros((2000, 1, 1))
+    ((lo, hi),) = coverage_ci95(y, q, (0.5,), episode).values()
+    share = covered.mean()
+    assert lo < share < hi
+    assert hi - lo > 0.2  # ~ 2 x 1.96 x sqrt(0.25 / 40) = 0.31
+    ((lo1, hi1),) = coverage_ci95(y, q, (0.5,), np.arange(2000)).values()
+    assert hi1 - lo1 < 0.06  # as if every window were its own episode: ~0.044
 
 
 def test_calibrate_command_writes_the_calibrated_artifact_and_refuses_training_data(
