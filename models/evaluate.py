@@ -23,8 +23,8 @@ least the forecaster's (at ``alarm_quantile``), for an F3 comparison at an equal
 ``coverage``: the empirical coverage per quantile level (share of (window, step) with
 y <= the forecast quantile): ``{"raw": {...}, "raw_ci95": {...}}`` (the interval from
 resampling whole test episodes: how precisely this test set measures it), and for a calibrated
-forecaster (models/calibration.py) also ``"calibrated"`` and ``"calibrated_ci95"``, with ``calibration`` (its data's description)
-and ``violation_raw`` (the violation metrics before calibration; ``violation`` is always the
+forecaster (models/calibration.py) also ``"calibrated"`` and ``"calibrated_ci95"``, with
+``calibration`` (its data's description) and ``violation_raw`` (the violation metrics before calibration; ``violation`` is always the
 forecaster as given, i.e. calibrated).
 
 ``events``: the same alarms as a pilot would see them (models/alarm_events.py): per episode's

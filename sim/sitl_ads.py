@@ -166,7 +166,6 @@ class AdsRun(RunClock):
         self.t0_sim: float | None = None
         self._p0: float | None = None  # cursor progress at the first pose
         self._last_t: float | None = None
-        self._estimates = 0  # estimates made since t0
         self._ended_s: float | None = None
         self._speed_sum, self._speed_n = 0.0, 0
         self.steer = self.sa_est = 0.0
@@ -201,9 +200,8 @@ class AdsRun(RunClock):
             self.out.max_step_gap_s = round(max(self.out.max_step_gap_s, dt), 3)
             self.out.stalls += dt > 0.2
         period = self.cfg.estimator_period_s
-        while self._ended_s is None and self._estimates * period <= t + 1e-9:
+        while self._ended_s is None and self.out.estimates * period <= t + 1e-9:
             self._estimate(cte, he, v)  # on the world's grid: t = 0, 0.1, 0.2, ... s
-            self._estimates += 1
         self._track(t, pose, cte)
         if self._ended_s is None:
             if self.out.first_departure_s is not None:
@@ -285,7 +283,7 @@ def main(argv=None) -> int:
     import sys
 
     from companion.scenario import Weather
-    from sim.sitl_driver import drive, start_driving
+    from sim.sitl_driver import drive, start_driving, wait_for_companion
     from sim.sitl_session import prepare_vehicle, write_monitor_config
     from sim.sitl_sticks import STICKS
 
@@ -316,12 +314,7 @@ def main(argv=None) -> int:
             if args.write_config:
                 write_monitor_config(args.write_config, track, "rover", scenario, base=ads_config())
             if args.wait_companion > 0:
-                print("waiting for the companion's HEARTBEAT on serial0 ...", flush=True)
-                gcs.wait_until(
-                    lambda: any(v[0] == 18 for v in gcs.heartbeats.values()),
-                    wall_s=args.wait_companion,
-                    what="a companion HEARTBEAT",
-                )
+                wait_for_companion(gcs, args.wait_companion)
             run = AdsRun(gcs, STICKS["rover"], scenario, args.seed, track, max_s=args.max_s)
             start_driving(gcs, "rover")
             out = drive(gcs, run)

@@ -473,12 +473,7 @@ def main(argv: Sequence[str] | None = None) -> int:
 
                 write_monitor_config(args.write_config, rw, args.vehicle, scenario)
             if args.wait_companion > 0:
-                print("waiting for the companion's HEARTBEAT on serial0 ...", flush=True)
-                gcs.wait_until(
-                    lambda: any(v[0] == 18 for v in gcs.heartbeats.values()),
-                    wall_s=args.wait_companion,
-                    what="a companion HEARTBEAT",
-                )
+                wait_for_companion(gcs, args.wait_companion)
             run = TaxiRun(gcs, STICKS[args.vehicle], scenario, args.seed0 + args.index, rw)
             start_driving(gcs, args.vehicle)
             out = drive(gcs, run)
@@ -487,6 +482,17 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     print(json.dumps(out.to_dict()) if args.json else out)
     return 0
+
+
+def wait_for_companion(gcs: GroundStation, wall_s: float) -> None:
+    """Before driving: until a companion's HEARTBEAT (MAV_TYPE_ONBOARD_CONTROLLER) reaches
+    serial0 through ArduPilot's routing, at most ``wall_s`` wall seconds (SitlTimeout)."""
+    print("waiting for the companion's HEARTBEAT on serial0 ...", flush=True)
+    gcs.wait_until(
+        lambda: any(v[0] == 18 for v in gcs.heartbeats.values()),
+        wall_s=wall_s,
+        what="a companion HEARTBEAT",
+    )
 
 
 def start_driving(gcs: GroundStation, vehicle: str, attempts: int = 3) -> None:

@@ -93,13 +93,14 @@ def write_monitor_config(
     import yaml
 
     from companion.config import default_config, to_dict
+    from sim.ads.scenarios import AdsScenario
 
     d = to_dict(dataclasses.replace(base or default_config(), runway=runway))
     profile, default_action = PROFILE[vehicle]
     d["action"] = {"profile": profile, "action": action or default_action}
     if scenario is not None:
         d["scenario"]["period"] = scenario.period.name.lower()
-        if hasattr(scenario, "weather"):
+        if isinstance(scenario, AdsScenario):
             d["scenario"]["weather"] = scenario.weather.name.lower()
             d["scenario"]["intensity_pct"] = float(scenario.intensity_pct)
     if speedup > 1.0:

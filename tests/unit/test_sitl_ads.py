@@ -140,3 +140,22 @@ def test_hold_seen_on_the_heartbeat_and_the_rest_are_recorded():
     assert out.action == "hold" and out.action_s == pytest.approx(3.0, abs=0.06)
     assert out.rest_s == pytest.approx(5.05, abs=0.06) and out.ended_by == "stopped"
     assert out.rest_cte_m == pytest.approx(1.0, abs=1e-3)
+
+
+def test_the_run_config_tells_the_monitor_the_runs_weather_and_circuit(tmp_path):
+    """Rule: the companion of an ADS run gets that run's weather and intensity (its forecaster's
+    static inputs; configs/ads.yaml's example is fog 90 %) and the circuit as placed."""
+    from companion.ads_config import ads_config
+    from companion.config import load_config
+    from sim.sitl_session import write_monitor_config
+
+    tr = circuit_for_start(HOME, 0.7)
+    path = write_monitor_config(
+        tmp_path / "run.yaml", tr, "rover", AdsScenario(Weather.RAIN, 30.0), base=ads_config()
+    )
+    cfg = load_config(path)
+    assert cfg.scenario.weather is Weather.RAIN and cfg.scenario.intensity_pct == 30.0
+    assert cfg.runway.length_m == pytest.approx(tr.length_m, rel=1e-9)
+    along, cte = cfg.runway.cursor().project(*HOME)
+    assert abs(along) < 1e-6 and abs(cte) < 1e-6
+    assert cfg.action.action.value == "hold"
