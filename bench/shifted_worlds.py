@@ -23,7 +23,8 @@ Per world, two arms over the same scenarios (seeds ``seed0 + i``, start |cte| <=
 carried from run to run (as the live monitor persists it): ``off`` (adapt_step 0: the tracker
 only measures) and ``on`` (the config's adapt_step/adapt_bound, or ``--adapt`` values).
 
-Reported per world and arm:
+Reported per world and arm (``heading_bursts``: the bursts the world produced, 0 in
+``no_heading_bursts``, so a draw that differs from ``nominal`` there is seen to):
 - ``coverage``: per requirement, the share of realised steps of the decision quantile's
   forecast (companion/adaptation.py's scoring: the monitor's own fused metric interpolated at
   each step's time) at or below the adapted forecast, counted after ``--warmup`` seconds
@@ -124,6 +125,7 @@ def run_arm(world: str, cfg, forecasters, scen, seed0: int, warmup_s: float, pro
     cov = _Coverage(warmup_s)
     carried: dict = {}
     timelines, prevented, preventable = [], dict.fromkeys("ch", 0), dict.fromkeys("ch", 0)
+    bursts = 0
 
     def setup(core):
         core.restore_adaptation(carried)
@@ -149,6 +151,7 @@ def run_arm(world: str, cfg, forecasters, scen, seed0: int, warmup_s: float, pro
             setup_core=setup,
         )
         cov.end_run()
+        bursts += run.heading_bursts
         if "last" in holder:
             carried = dict(holder["last"].adaptation)
         timelines.append(timeline(run))
@@ -178,6 +181,7 @@ def run_arm(world: str, cfg, forecasters, scen, seed0: int, warmup_s: float, pro
         }
     return {
         "taxi_s": round(cov.taxi_s, 1),
+        "heading_bursts": bursts,
         "coverage": cov.result(targets),
         "events": {r: m.to_json() for r, m in ev.items()},
         "prevented": prev,

@@ -68,6 +68,7 @@ class ClosedLoopRun:
     cte_violations: tuple[tuple[float, float], ...] = ()
     he_violations: tuple[tuple[float, float], ...] = ()
     first_departure_s: float | None = None  # ADS: the car left the track
+    heading_bursts: int = 0  # the learned component's heading-error bursts (taxi world)
 
     def first_violation_s(self, req: Requirement) -> float | None:
         return self.first_cte_violation_s if req is Requirement.CTE else self.first_he_violation_s
@@ -308,7 +309,15 @@ def run_closed_loop(
         cte_violations=spans.closed("cte", world.t_s),
         he_violations=spans.closed("he", world.t_s),
         first_departure_s=departed_s,
+        heading_bursts=_burst_count(world),
     )
+
+
+def _burst_count(world) -> int:
+    """Heading-error bursts the taxi world's perception produced (0 for a world without)."""
+    st = getattr(getattr(world, "perception", None), "state", None)
+    counts = getattr(st, "burst_count", None)
+    return int(counts[0]) if counts is not None and counts.size else 0
 
 
 def world_outcome(

@@ -53,3 +53,22 @@ def test_each_world_changes_one_thing():
     assert len(WORLDS) == 5
     with pytest.raises(ValueError):
         world_setup("mars")
+
+
+def test_no_heading_bursts_removes_the_bursts_a_nominal_draw_has():
+    """The closed loop reports the bursts its world produced (bench.shifted_worlds prints
+    them), so a no_heading_bursts draw is seen to differ from nominal: seed 90000 of the
+    40-scenario draw has two bursts in the training world and none without them."""
+    from bench.closed_loop import scenarios_for
+    from companion.app import load_forecasters
+    from companion.config import default_config
+    from harness.sim_driver import run_closed_loop
+
+    cfg = default_config()
+    fc = load_forecasters(cfg, test_forecaster=True)[0]
+    sc = scenarios_for(40, 90000, 4.0)[0]
+    nominal = run_closed_loop(90000, cfg, fc, False, scenario=sc)
+    wc, _, _ = world_setup("no_heading_bursts")
+    without = run_closed_loop(90000, cfg, fc, False, scenario=sc, world_config=wc)
+    assert nominal.heading_bursts == 2
+    assert without.heading_bursts == 0
