@@ -73,6 +73,9 @@ class PolicyConfig:
 
     quantile: float = 0.995
     debounce_cycles: int = 2  # consecutive predicted cycles before the WARNING
+    # False: the debounce holds back the WARNING only; a stop the intervention rule says is due
+    # comes in the first predicted cycle, as with debounce_cycles 1 (companion/policy.py).
+    debounce_holds_action: bool = True
     hysteresis_cycles: int = 5  # consecutive clear cycles before INFO "clear"
     cooldown_s: float = 10.0  # min time between two WARNINGs of one requirement
     escalate: bool = True
@@ -240,11 +243,18 @@ class MonitorConfig:
     cte: RequirementConfig = RequirementConfig(
         Requirement.CTE,
         model="default:cte",
-        # No debounce and no persistence wait: the action comes when the vehicle's stop needs
-        # it (the intervention gate, companion/stopping.py). Through ArduRover SITL the two
-        # control periods they cost let a third of the drifts cross 5 m (docs/SITL.md).
+        # The action comes when the vehicle's stop needs it (the intervention gate,
+        # companion/stopping.py), never held back by a debounce or a persistence wait: through
+        # ArduRover SITL the two control periods they cost let a third of the drifts cross 5 m
+        # (docs/SITL.md). The WARNING alone waits for a second predicted cycle: 27 % fewer
+        # false warnings, every action at the same time (docs/ALARMS.md).
         policy=PolicyConfig(
-            quantile=0.975, debounce_cycles=1, escalate_after_s=0.0, adapt_step=0.1, adapt_bound=1.5
+            quantile=0.975,
+            debounce_cycles=2,
+            debounce_holds_action=False,
+            escalate_after_s=0.0,
+            adapt_step=0.1,
+            adapt_bound=1.5,
         ),
     )
     # he warns but does not intervene by default: its forecaster's precision is too low for a
@@ -253,7 +263,9 @@ class MonitorConfig:
         Requirement.HE,
         model="default:he",
         intervene=False,
-        policy=PolicyConfig(quantile=0.95, debounce_cycles=1, adapt_step=0.2, adapt_bound=3.0),
+        # Two predicted cycles before the WARNING: half the false warnings, 1.0 s of median
+        # lead instead of 1.8 s (docs/ALARMS.md).
+        policy=PolicyConfig(quantile=0.95, debounce_cycles=2, adapt_step=0.2, adapt_bound=3.0),
     )
     policy: PolicyConfig = PolicyConfig()
     action: ActionConfig = ActionConfig()

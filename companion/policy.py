@@ -4,7 +4,10 @@ A violation is predicted when the maximum over the horizon of the q-quantile is 
 Forecast says so). Then, per requirement:
 
 - debounce: ``debounce_cycles`` consecutive predicted cycles before the WARNING (one noisy
-  forecast is not an alarm);
+  forecast is not an alarm); with ``debounce_holds_action`` False it holds back the WARNING
+  only: a cycle whose escalation rule (below, as if warned in that cycle) says the action is
+  due escalates at once, so the action comes exactly when it would without a debounce, and
+  the debounce removes only warnings that no action follows within it;
 - WARNING text says what, when and how sure: ``"CTE breach in 2s q99.5 +0.8m"``;
 - escalation to CRITICAL with an ActionRequest when the prediction persists
   ``escalate_after_s`` seconds after the warning, when the breach is predicted within
@@ -119,7 +122,9 @@ class RequirementPolicy:
             self.agree_cycles = self.agree_cycles + 1 if self._agrees(forecast) else 0
             self.clear_cycles = 0
             if self.state is PolicyState.NOMINAL:
-                if self.predicted_cycles >= self.cfg.debounce_cycles:
+                if self.predicted_cycles >= self.cfg.debounce_cycles or self._due_now(
+                    t_ns, forecast, metric
+                ):
                     alerts, actions = self._warn(t_ns, forecast, metric)
             else:
                 self.warned_cycles += 1
@@ -170,6 +175,17 @@ class RequirementPolicy:
                 within = self.cfg.intervene_within_s
                 return within <= 0.0 or (hit[0] + 1) * f.dt_s <= within + 1e-9
         return f.predicted_violation  # level not produced (refused at start-up by check_spec)
+
+    def _due_now(self, t_ns: int, f: Forecast, m: Metric) -> bool:
+        """Still debouncing, but the action must not wait for it (``debounce_holds_action``
+        False): would a WARNING issued now escalate at once?"""
+        if self.cfg.debounce_holds_action or not self.act:
+            return False
+        self.warned_since_ns = t_ns  # as _warn would set it
+        try:
+            return self._escalation_reason(t_ns, f, m) is not None
+        finally:
+            self.warned_since_ns = None
 
     def _escalation_reason(self, t_ns: int, f: Forecast, m: Metric) -> str | None:
         c = self.cfg

@@ -14,24 +14,28 @@ requirements:
     # This requirement's own policy: keys overriding the top-level `policy` below ({} = the
     # top-level one). cte: q0.975 (recall >= 0.999 on a held-out seed, fewer false warnings
     # than q0.995); online adaptation of its threshold by at most 0.1 m a step, 1.5 m in all.
-    # No debounce and no wait after the WARNING: the stop gate (intervene_quantile and the
-    # stopping model) alone decides when the action comes. Through ArduRover SITL the two
-    # control periods those waits cost let a third of the drifts cross 5 m (docs/SITL.md).
-    policy: {quantile: 0.975, debounce_cycles: 1, escalate_after_s: 0.0, adapt_step: 0.1,
-             adapt_bound: 1.5}
+    # The stop gate (intervene_quantile and the stopping model) alone decides when the action
+    # comes: no wait after the WARNING, and the WARNING's debounce (2 predicted cycles) does
+    # not hold the action back (debounce_holds_action: false). Through ArduRover SITL the two
+    # control periods such waits cost let a third of the drifts cross 5 m (docs/SITL.md).
+    policy: {quantile: 0.975, debounce_cycles: 2, debounce_holds_action: false,
+             escalate_after_s: 0.0, adapt_step: 0.1, adapt_bound: 1.5}
   he:
     enabled: true
     threshold_deg: 5.0        # violation when |he| >= 5 deg
     model: "default:he"
     action: warn              # he warns only: its forecaster is too imprecise for a stop
-    # he: q0.95 (its F3 >= 0.85 with precision >= 0.5), no debounce (the breach is 1-2 s
-    # ahead), adaptation by at most 0.2 deg a step, 3 deg in all (docs/ALARMS.md).
-    policy: {quantile: 0.95, debounce_cycles: 1, adapt_step: 0.2, adapt_bound: 3.0}
+    # he: q0.95 (its F3 >= 0.85 with precision >= 0.5), two predicted cycles before the
+    # WARNING (half the false warnings; median lead 1.0 s instead of 1.8 s), adaptation by at
+    # most 0.2 deg a step, 3 deg in all (docs/ALARMS.md).
+    policy: {quantile: 0.95, debounce_cycles: 2, adapt_step: 0.2, adapt_bound: 3.0}
 
 # The alert policy of every requirement, unless its `requirements.<r>.policy` says otherwise.
 policy:
   quantile: 0.995             # decision quantile: alarm when its max over the horizon >= 0
   debounce_cycles: 2          # consecutive predicted cycles before the WARNING
+  debounce_holds_action: true # false: the debounce holds back the WARNING only, an action the
+                              # stop gate says is due comes in the first predicted cycle
   hysteresis_cycles: 5        # consecutive clear cycles before INFO "clear"
   cooldown_s: 10.0            # at most one WARNING per requirement in this time
   escalate: true              # escalate to CRITICAL + the action below

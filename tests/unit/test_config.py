@@ -252,8 +252,10 @@ def test_each_requirement_has_its_own_decision_quantile_and_policy():
     }
     cfg = config_from_dict(data)
     cte, he = cfg.policy_for(Requirement.CTE), cfg.policy_for(Requirement.HE)
-    # cte's own default keys (no debounce) win; the others come from the top-level policy
-    assert (cte.quantile, cte.debounce_cycles, cte.cooldown_s) == (0.975, 1, 20.0)
+    # cte's own default keys (a debounce that does not hold the action) win; the others come
+    # from the top-level policy
+    assert (cte.quantile, cte.debounce_cycles, cte.cooldown_s) == (0.975, 2, 20.0)
+    assert not cte.debounce_holds_action
     # he's own keys win; the others come from the top-level policy
     assert (he.quantile, he.debounce_cycles, he.cooldown_s) == (0.95, 3, 20.0)
     slot = RequirementSlot(Requirement.HE, cfg, TrendForecaster("he"))

@@ -53,13 +53,15 @@ def _alerts(results, kind=None):
 
 def test_warning_precedes_violation_by_at_least_one_second():
     results = _run(_core(), taxi_run())
+    # The first alert: a WARNING, or at once the CRITICAL when the stop gate says the action
+    # is due in a cycle the WARNING's debounce still holds back (debounce_holds_action False).
     warnings = [a for a in _alerts(results) if a.severity <= Severity.WARNING and a.requirement]
     assert warnings, "a drifting run must be warned about"
     first = warnings[0]
     assert first.requirement is Requirement.CTE
     lead_s = violation_time_s() - first.t_ns / 1e9
     assert lead_s >= 1.0
-    assert first.text.startswith("CTE breach in ") and "q97.5" in first.text  # cte: q0.975
+    assert first.text.startswith(("CTE breach in ", "CTE CRIT in ")) and "q97.5" in first.text
     assert len(first.text) <= 50
 
 

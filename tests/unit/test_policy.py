@@ -228,3 +228,35 @@ def test_the_intervention_quantile_carries_the_adaptation_offsets():
     p = RequirementPolicy(Requirement.CTE, cfg, act=True)
     _, act = p.step(0, _adapted(WEAK, [0.0, 0.0, 0.3]), _m(), None)[1:]
     assert act == ()  # offsets too small to reach the threshold: still held back
+
+
+def test_debounce_that_does_not_hold_the_action_acts_when_undebounced_would():
+    """debounce_holds_action False: the action comes in the cycle it would with no debounce
+    (a stop the gate says is due is not held back), while a warning no action follows within
+    the debounce is still held back."""
+    rule = dict(escalate_after_s=0.0, intervene_quantile=0.5)
+    free = _policy(debounce_cycles=2, debounce_holds_action=False, **rule)
+    plain = _policy(debounce_cycles=1, **rule)
+    held = _policy(debounce_cycles=2, **rule)
+    due = [BREACH, SAFE, BREACH, BREACH]  # the median breaches in 3 s: due at once (no gate time)
+    a_free, act_free, _ = _drive(free, due)
+    a_plain, act_plain, _ = _drive(plain, due)
+    _, act_held, _ = _drive(held, due)
+    assert [x.t_ns for x in act_free] == [x.t_ns for x in act_plain] == [0]
+    assert a_free[0].severity is Severity.CRITICAL
+    assert [x.t_ns for x in act_held] == [3 * NS]  # the debounce held it two cycles
+    # not due (the median does not breach): the WARNING waits for the debounce
+    weak = _policy(debounce_cycles=2, debounce_holds_action=False, **rule)
+    alerts, actions, _ = _drive(weak, [WEAK, SAFE, WEAK, WEAK])
+    assert [(a.severity, a.t_ns) for a in alerts] == [(Severity.WARNING, 3 * NS)]
+    assert actions == []
+
+
+def test_debounce_that_does_not_hold_the_action_warn_only_still_debounces():
+    p = RequirementPolicy(
+        Requirement.HE,
+        PolicyConfig(debounce_cycles=2, debounce_holds_action=False, escalate_after_s=0.0),
+        act=False,
+    )
+    alerts, _, _ = _drive(p, [BREACH, SAFE])
+    assert alerts == []
