@@ -51,6 +51,6 @@ def test_recorded_live_run_replays_to_the_same_decisions(tmp_path):
         got = _decisions(rep, rep[0]["t_ns"])
         assert got == want, path.suffix
     # the comparison covered a cte alert: a WARNING ("CTE breach ..."), or the CRITICAL at once
-    # when the stop was already due (cte has no debounce and no wait)
+    # when the stop was already due (cte waits for no debounce and no persistence before acting)
     cte = ("CTE breach", "CTE CRIT")
     assert any(a.startswith(cte) for _t, alerts, _f, _s in want for a in alerts)
