@@ -181,14 +181,15 @@ class RequirementPolicy:
         False): would a WARNING issued now escalate at once?"""
         if self.cfg.debounce_holds_action or not self.act:
             return False
-        self.warned_since_ns = t_ns  # as _warn would set it
-        try:
-            return self._escalation_reason(t_ns, f, m) is not None
-        finally:
-            self.warned_since_ns = None
+        return self._escalation_reason(t_ns, f, m, warned_since_ns=t_ns) is not None
 
-    def _escalation_reason(self, t_ns: int, f: Forecast, m: Metric) -> str | None:
+    def _escalation_reason(
+        self, t_ns: int, f: Forecast, m: Metric, warned_since_ns: int | None = None
+    ) -> str | None:
+        """Why the warning escalates now (None: it does not). ``warned_since_ns``: when the
+        warning began, if not the current one's (a warning not yet issued)."""
         c = self.cfg
+        since = self.warned_since_ns if warned_since_ns is None else warned_since_ns
         if not c.escalate:
             return None
         if c.escalate_on_violation and m.y >= 0.0:
@@ -199,7 +200,7 @@ class RequirementPolicy:
             return None
         if f.time_to_breach_s is not None and f.time_to_breach_s <= c.escalate_within_s:
             return "imminent"
-        if self.warned_since_ns is not None and t_ns - self.warned_since_ns >= self._persist_ns:
+        if since is not None and t_ns - since >= self._persist_ns:
             return "persists"
         return None
 

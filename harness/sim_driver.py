@@ -314,10 +314,9 @@ def run_closed_loop(
 
 
 def _burst_count(world) -> int:
-    """Heading-error bursts the taxi world's perception produced (0 for a world without)."""
-    st = getattr(getattr(world, "perception", None), "state", None)
-    counts = getattr(st, "burst_count", None)
-    return int(counts[0]) if counts is not None and counts.size else 0
+    """Heading-error bursts the taxi world's perception produced (the ADS world has none)."""
+    perception = getattr(world, "perception", None)
+    return 0 if perception is None else int(perception.state.burst_count[0])
 
 
 def world_outcome(
