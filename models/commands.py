@@ -37,6 +37,12 @@ def add_commands(parser: argparse.ArgumentParser, sub: argparse._SubParsersActio
     )
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--patience", type=int, default=None, help="early-stopping patience, epochs")
+    p.add_argument(
+        "--lr-decay-patience",
+        type=int,
+        default=None,
+        help="halve the learning rate after this many epochs without improvement (0: off)",
+    )
     p.add_argument("--max-train-windows", type=int, default=None, help="subsample training windows")
     p.add_argument("--steps-per-epoch", type=int, default=None, help="batches per epoch")
     p.add_argument("--max-minutes", type=float, default=None, help="wall-clock training budget")
@@ -148,6 +154,7 @@ def _train(args: argparse.Namespace) -> int:
         "lr": args.lr,
         "grad_clip": args.grad_clip,
         "patience": args.patience,
+        "lr_decay_patience": args.lr_decay_patience,
     }
     cfg = replace(cfg, **{k: v for k, v in overrides.items() if v is not None})
     dataset = load_dataset(args.data)

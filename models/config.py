@@ -110,6 +110,9 @@ class TrainConfig:
       shuffled pass (validation and early stopping then run at that cadence);
     - ``max_seconds``: wall-clock training budget; training stops at the first batch past it
       (validating once more) and keeps the best weights. Report it when used.
+    - ``lr_decay_patience``: > 0: halve the learning rate after every this many epochs in a row
+      without a better validation loss (0: a constant rate). Smaller steps late in training
+      settle the upper quantiles that a noisy constant-rate validation loss leaves jumping.
     - ``y_noise_std``: largest std (target units) of i.i.d. Gaussian noise added to the past
       safety metric of training windows; each window draws its std uniformly from
       [0, y_noise_std]. Models the monitor's fused (GPS/heading) metric instead of the
@@ -138,6 +141,7 @@ class TrainConfig:
     seed: int = 0
     device: str = "cpu"
     patience: int = 3
+    lr_decay_patience: int = 0
     max_train_windows: int | None = None
     max_val_windows: int | None = 20000
     steps_per_epoch: int | None = None
@@ -166,6 +170,7 @@ class TrainConfig:
             ),
             ("device", self.device in ("cpu", "cuda", "auto"), "'cpu', 'cuda' or 'auto'"),
             ("patience", self.patience >= 1, "an integer >= 1"),
+            ("lr_decay_patience", self.lr_decay_patience >= 0, "an integer >= 0"),
             ("y_noise_std", self.y_noise_std >= 0, ">= 0"),
             (
                 "past_real",

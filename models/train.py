@@ -26,13 +26,15 @@ from models.windowing import Normalizer, Part, WindowArrays, fingerprint, make_w
 
 @dataclass(frozen=True)
 class EpochStats:
-    """One epoch: mean training loss, validation loss, wall seconds, batches seen."""
+    """One epoch: mean training loss, validation loss, wall seconds, batches seen, the learning
+    rate its batches used."""
 
     epoch: int
     train_loss: float
     val_loss: float
     seconds: float
     batches: int
+    lr: float
 
 
 @dataclass(frozen=True)
@@ -185,7 +187,14 @@ def train(config: TrainConfig, dataset) -> TrainResult:
         bar.close()
         val_loss = _mean_loss(module, val_t, 2048)
         history.append(
-            EpochStats(epoch, running / max(1, done), val_loss, time.perf_counter() - t0, done)
+            EpochStats(
+                epoch,
+                running / max(1, done),
+                val_loss,
+                time.perf_counter() - t0,
+                done,
+                opt.param_groups[0]["lr"],
+            )
         )
         if not math.isfinite(val_loss):
             raise ModelError(f"training diverged at epoch {epoch} (validation loss {val_loss})")
@@ -195,6 +204,9 @@ def train(config: TrainConfig, dataset) -> TrainResult:
             best = (val_loss, epoch, copy.deepcopy(module.state_dict()))
         elif epoch - best[1] >= config.patience or out_of_time:
             break
+        elif config.lr_decay_patience and (epoch - best[1]) % config.lr_decay_patience == 0:
+            for group in opt.param_groups:
+                group["lr"] *= 0.5
         if out_of_time:
             break
     if best[2] is not None:
@@ -214,7 +226,7 @@ def train(config: TrainConfig, dataset) -> TrainResult:
         "best_val_loss": best[0],
         "train_seconds": round(train_seconds, 1),
         "history": [
-            list(map(float, (e.epoch, e.train_loss, e.val_loss, e.seconds))) for e in history
+            list(map(float, (e.epoch, e.train_loss, e.val_loss, e.seconds, e.lr))) for e in history
         ],
     }
     fc = TorchForecaster(module, spec, norm, seed=config.seed, meta=meta, params=params)

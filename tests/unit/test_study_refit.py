@@ -111,3 +111,29 @@ def test_parse_config_accepts_refit_and_eval_subset(tmp_path):
     c = _config(_dataset(tmp_path / "ds.parquet"), refit=True, eval_max_episodes=4)
     assert c.refit is True and c.eval_max_episodes == 4
     assert parse_config({**c.source}).refit is True
+
+
+def test_lr_decay_halves_the_rate_after_each_run_of_epochs_without_improvement(
+    tmp_path, monkeypatch
+):
+    """Rule (models.config.TrainConfig.lr_decay_patience): after every lr_decay_patience
+    epochs in a row without a better validation loss the learning rate halves; 0 keeps it."""
+    import models.train as mt
+
+    ds = load_dataset(_dataset(tmp_path / "ds.parquet"))
+    losses = [1.0, 0.5, 0.6, 0.7, 0.4, 0.8, 0.9]  # scripted validation losses, epochs 1-7
+
+    scripted = iter(losses)
+    monkeypatch.setattr(mt, "_mean_loss", lambda *_: next(scripted))
+    decayed = train(_tiny(lr=1e-3, patience=9, epochs=7, lr_decay_patience=2), ds)
+    # epochs 3-4 without improvement -> halved from epoch 5; 6-7 -> halved after 7 (unseen)
+    assert [e.lr for e in decayed.history] == [1e-3] * 4 + [5e-4] * 3
+    assert decayed.best_epoch == 5
+    scripted = iter(losses)
+    constant = train(_tiny(lr=1e-3, patience=9, epochs=7), ds)
+    assert {e.lr for e in constant.history} == {1e-3}
+
+
+def test_lr_decay_patience_below_zero_is_a_config_error():
+    with pytest.raises(Exception, match="lr_decay_patience"):
+        _tiny(lr_decay_patience=-1)
