@@ -1,18 +1,22 @@
 """Shipped default forecasters (package data): ``tft_cte.npz``, ``tft_he.npz`` and their
 evaluation reports ``*.eval.json``; load them with ``models.load_default(target)``.
 
-Both are TFTs (preset ``medium``, state 64) trained on ``companion dataset generate --seed 0``
-(1,996 scenarios), calibrated (split-conformal, models/calibration.py) on seed 2 and evaluated
-on seed 3 (``*.eval.json``: coverage before/after calibration, window and event metrics), one
-CPU thread:
+Both are TFTs (preset ``medium``, state 64), calibrated (split-conformal,
+models/calibration.py) on seed 2 and evaluated on seed 3 (``*.eval.json``: coverage
+before/after calibration, window and event metrics), one CPU thread. ``act_seedS.parquet`` is
+``companion dataset generate --scenarios 1996 --seed S``.
 
 - ``tft_cte.npz``: h = 5, cm = 2 (10 s of context), past inputs the estimator's outputs plus
-  the fused state oriented toward the nearer edge (models.api.DERIVED_PAST_REAL)::
+  the fused state oriented toward the nearer edge (models.api.DERIVED_PAST_REAL); trained on
+  7,984 scenarios of seed 20 with a decaying learning rate (2026-12-22, docs/ALARMS.md
+  section 6; until then 1,996 scenarios of seed 0, a constant rate, 10 minutes)::
 
-      companion train --model tft --target cte --data act_seed0.parquet --horizon 5 \\
-          --context-multiplier 2 --preset medium --epochs 100 --lr 0.002 --patience 6 \\
-          --max-val-windows 8000 --steps-per-epoch 200 --max-minutes 10 --y-noise-std 0.4 \\
-          --threads 1 --past-real cte_est_m,he_est_deg,he_out_deg,cte_est_out_m,he_est_out_deg \\
+      companion dataset generate --scenarios 7984 --seed 20 --out act_seed20_big.parquet
+      companion train --model tft --target cte --data act_seed20_big.parquet --horizon 5 \\
+          --context-multiplier 2 --preset medium --epochs 100 --lr 0.002 --patience 8 \\
+          --lr-decay-patience 2 --max-val-windows 8000 --steps-per-epoch 400 \\
+          --max-minutes 28 --y-noise-std 0.4 --threads 1 \\
+          --past-real cte_est_m,he_est_deg,he_out_deg,cte_est_out_m,he_est_out_deg \\
           --eval-data act_seed1.parquet --out tft_cte_raw.npz
 
   Why (docs/CLOSED_LOOP.md): the study's inputs (the estimator's signed outputs beside the

@@ -6,7 +6,8 @@ d717e27): the reparametrised module (contexts projected once per episode, variab
 grouped GRNs, folded attention maps) must reproduce them, eager and optimised.
 The shipped cte model's windows and outputs were re-recorded when it was replaced (stop 9:
 h = 5, k = 10, oriented inputs), with its eager outputs from the code of that commit; the
-shipped he model's likewise (issue 12: h = 2, k = 6, heading-oriented inputs). Both are the
+shipped he model's likewise (issue 12: h = 2, k = 6, heading-oriented inputs), and the cte
+model's outputs again when it was retrained (2026-12-22: same windows and inputs). Both are the
 raw models: the shipped files' split-conformal calibration (models/calibration.py, tested
 there) is an additive shift on top.
 
