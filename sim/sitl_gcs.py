@@ -241,7 +241,14 @@ class GroundStation:
             found[:] = [t for t in self.texts if fragment in t.text and t.t_s > after_s][:1]
             return bool(found)
 
-        self.wait_until(seen, sim_s, wall_s, f"STATUSTEXT {fragment!r}")
+        try:
+            self.wait_until(seen, sim_s, wall_s, f"STATUSTEXT {fragment!r}")
+        except SitlTimeout as exc:  # say what was heard: an earlier boot's text, or nothing
+            heard = [round(t.t_s, 3) for t in self.texts if fragment in t.text]
+            raise SitlTimeout(
+                f"{exc} (after sim {after_s:g} s; heard at sim s {heard or 'never'}; "
+                f"reboots {self.reboots}, this boot seen at sim {self.boot_sim_s:g} s)"
+            ) from None
         return found[0]
 
     def command(

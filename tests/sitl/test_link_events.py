@@ -17,6 +17,7 @@ from pathlib import Path
 
 import pytest
 
+from sim.sitl_gcs import SitlTimeout
 from sim.sitl_session import (
     GCS_RATES_HZ,
     RUN_UP_M,
@@ -85,6 +86,7 @@ class Watched:
     cycles: list[dict]
     reboots_seen_by_gcs: int
     run_after_reboot: object = None  # sim.sitl_driver.RunOutcome of the taxi run after it
+    no_ekf_after_reboot: str | None = None  # why there was no such run (SitlTimeout's words)
 
 
 @pytest.fixture(scope="module")
@@ -119,17 +121,26 @@ def watched(sitl_session_factory_module, tmp_path_factory):
         n = len(comp.lines)
         g.command(REBOOT, (1.0,), sim_s=2.0, attempts=1)
         g.wait_reboot(before=0, rates_hz=GCS_RATES_HZ)
-        prepare_vehicle(g, "rover")
-        reboot_line = _wait_line(comp, "reboot", n, 5, g)
-        # 3. a short taxi run after the reboot, for the monitor to forecast
-        run = TaxiRun(g, STICKS["rover"], scen, 5002, rw, max_s=30.0)
-        start_driving(g, "rover")
-        drive(g, run)
+        reboot_line = _wait_line(comp, "reboot", n, 30, g)
+        # 3. a short taxi run after the reboot, for the monitor to forecast, once this boot's
+        # EKF uses GPS. Twice on 2026-12-22 (of nine runs) ArduRover's rebooted EKF did not
+        # say so within 150 simulated s: then there is no run to forecast, and the test that
+        # needs one skips with what the ground station heard (the others still assert).
+        run_out, no_ekf = None, None
+        try:
+            prepare_vehicle(g, "rover")
+        except SitlTimeout as exc:
+            no_ekf = str(exc)
+        if no_ekf is None:
+            run = TaxiRun(g, STICKS["rover"], scen, 5002, rw, max_s=30.0)
+            start_driving(g, "rover")
+            drive(g, run)
+            run_out = run.out
     finally:
         summary = comp.stop()
     cycles = [json.loads(x) for x in (out / "cycles.jsonl").read_text().splitlines() if x]
     return Watched(
-        comp.lines, lost, regained, reboot_line, summary, tlog, cycles, g.reboots, run.out
+        comp.lines, lost, regained, reboot_line, summary, tlog, cycles, g.reboots, run_out, no_ekf
     )
 
 
@@ -152,6 +163,8 @@ def test_after_a_reboot_the_telemetry_comes_back_at_the_rates_asked_for(watched)
 def test_after_a_reboot_the_monitor_forecasts_the_next_taxi_run(watched):
     # The rover drives only after the reboot, so the cycles that see it moving are that run's
     # (the run's last seconds may already be past its end: any of them, not the last few).
+    if watched.no_ekf_after_reboot is not None:
+        pytest.skip(f"ArduRover's rebooted EKF never used GPS: {watched.no_ekf_after_reboot}")
     o = watched.run_after_reboot
     # The run must be a taxi run (the driver's 5 m/s). It once was not: the driver started
     # before the rebooted EKF used GPS (the previous boot's "is using GPS" satisfied the wait)
