@@ -78,3 +78,14 @@ def test_a_text_of_the_previous_boot_does_not_satisfy_a_wait_in_this_one(pair):
     _hear(gcs, ap, _att(ap, 40_000), _text(ap))
     t = gcs.wait_text("is using GPS", sim_s=1.0, wall_s=1.0, after_s=gcs.boot_sim_s)
     assert t.t_s == pytest.approx(140.0)
+
+
+def test_a_text_wait_that_times_out_says_what_it_heard_and_in_which_boot(pair):
+    """Rule (GroundStation.wait_text): the timeout names when the text was heard (or that it
+    never was), the boundary it had to pass, and the boot it was waiting in."""
+    gcs, ap = pair
+    with pytest.raises(SitlTimeout, match=r"heard at sim s never; reboots 0"):
+        gcs.wait_text("is using GPS", sim_s=1.0, wall_s=0.3)
+    _hear(gcs, ap, _att(ap, 100_000), _text(ap), _att(ap, 500))  # heard, then a reboot
+    with pytest.raises(SitlTimeout, match=r"after sim 100 s; heard at sim s \[100\.0\]; reboots 1"):
+        gcs.wait_text("is using GPS", sim_s=1.0, wall_s=0.3, after_s=gcs.boot_sim_s)

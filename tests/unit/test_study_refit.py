@@ -129,7 +129,7 @@ def test_lr_decay_halves_the_rate_after_each_run_of_epochs_without_improvement(
     # epochs 3-4 without improvement -> halved from epoch 5; 6-7 -> halved after 7 (unseen)
     assert [e.lr for e in decayed.history] == [1e-3] * 4 + [5e-4] * 3
     assert decayed.best_epoch == 5
-    scripted = iter(losses)
+    scripted = iter(losses)  # the patched lambda reads this name: a fresh script
     constant = train(_tiny(lr=1e-3, patience=9, epochs=7), ds)
     assert {e.lr for e in constant.history} == {1e-3}
 
