@@ -1,0 +1,369 @@
+"""How few false interventions could any monitor have? A full-state oracle in the closed loop.
+
+    python -m bench.oracle_bound --json [--scenarios 425] [--seed0 11000] [--rollouts 100]
+
+The closed-loop bench (bench/closed_loop.py) measures our monitor, which sees what the
+autopilot and the learned estimator report. This bench replaces the monitor by an *oracle*
+that knows the simulator's whole state (true position and heading, the estimator's hidden
+error processes, a lock onto a parallel line while it is still sliding) and only lacks the
+future's random draws. At every control tick of the warnings-only arm (1 Hz, the monitor's
+cadence, from ``--min-forecastable`` s as the monitor) it copies the world ``--rollouts``
+times with fresh noise (:func:`fork`) and estimates by Monte Carlo
+
+- ``p_wait``: the probability of a cte violation (|cte| >= 5 m) within ``WAIT_HORIZON_S`` if
+  the pilot is handed the aircraft one tick later than now (MANUAL, the plane profile's action:
+  the pilot steers on the true state ``pilot_reaction_s`` after the command), i.e. the risk of
+  not acting now;
+- ``p_free``: the probability of a cte violation within ``--horizon`` s with no action (what
+  the monitor's forecaster is asked).
+
+The oracle acts at the first tick where ``p_wait >= p*`` (it cannot do better by acting when
+waiting is safe); for every threshold p* of ``--thresholds`` the bench reports what the closed
+loop reports (same scenario draw, world seeds and definitions as bench/closed_loop.py):
+cte violations prevented (the enabled arm re-simulated with the true noise from the first
+action, ``harness.sim_driver.world_outcome``), false interventions per nominal taxi hour
+(``false_interventions``: onsets of ``p_wait >= p*`` in runs without any violation, counted
+in the warnings-only arm as the closed loop counts every request; ``runs_with_false_intervention``
+beside it). No monitor that sees less than the simulator's state can beat this frontier, up to
+the Monte Carlo error of ``--rollouts`` draws and the tick cadence.
+
+Ticks where |cte| < ``--gate`` m are not rolled out (p = 0 assumed); ``gate_check`` reports
+the largest p seen in the band just above the gate, which says whether the gate is low enough.
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import json
+import math
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+
+import numpy as np
+
+CTE_LIMIT_M = 5.0
+WAIT_HORIZON_S = 8.0  # the pilot has the aircraft 2 s in, then 6 s to bring it back
+DEFAULT_THRESHOLDS = (0.01, 0.02, 0.05, 0.1, 0.2, 0.3, 0.5, 0.7, 0.9)
+
+# TaxiWorld per-vehicle arrays a fork copies (sim/world.py's state after any step()).
+_VEHICLE_STATE = (
+    "along_m",
+    "cte_m",
+    "he_rad",
+    "speed_mps",
+    "steer_rad",
+    "steer_cmd_rad",
+    "accel_cmd_mps2",
+    "distance_m",
+    "done",
+    "brake",
+    "_brake_t0",
+    "pilot",
+    "n_estimates",
+    "new_estimate",
+    "taxi_distance_m",
+    "cte_est_m",
+    "he_est_rad",
+)
+
+
+def fork(world, k: int, seed: int):
+    """``k`` copies of vehicle 0 of ``world`` (a sim.world.TaxiWorld) in a new world whose
+    future randomness comes from ``seed`` (vehicle j: ``(seed, j)``): the same state, the
+    same scenario and config, different futures."""
+    from sim.world import TaxiWorld
+
+    w = TaxiWorld([world.scenarios[0]] * k, world.runway, seed, world.config)
+    for name in _VEHICLE_STATE:
+        setattr(w, name, np.repeat(np.asarray(getattr(world, name))[:1], k, axis=0))
+    w.t_s, w.step_count = world.t_s, world.step_count
+    w.coast = [world.coast[0]] * k
+    src, dst = world.perception.state, w.perception.state
+    for f in dataclasses.fields(src):
+        setattr(dst, f.name, np.repeat(np.asarray(getattr(src, f.name))[:1], k, axis=0))
+    w.perception._started = True
+    return w
+
+
+def violation_risk(
+    world, k: int, seed: int, horizon_s: float, pilot_after_s: float | None
+) -> float:
+    """Share of ``k`` forks of ``world`` reaching |cte| >= 5 m within ``horizon_s``, the pilot
+    steering on the true state from ``pilot_after_s`` on (None: never)."""
+    w = fork(world, k, seed)
+    t0 = w.t_s
+    pilot_at = None if pilot_after_s is None else t0 + pilot_after_s
+    hit = np.abs(w.cte_m) >= CTE_LIMIT_M
+    while w.t_s < t0 + horizon_s - 1e-9 and not w.done.all():
+        if pilot_at is not None and w.t_s >= pilot_at - 1e-9:
+            w.pilot[:] = True
+            pilot_at = None
+        w.step()
+        hit |= np.abs(w.cte_m) >= CTE_LIMIT_M
+    return float(hit.mean())
+
+
+def _fork_seed(run_seed: int, tick: int, kind: int) -> int:
+    return ((run_seed * 100_003 + tick) * 4 + kind) & 0x7FFF_FFFF_FFFF
+
+
+@dataclasses.dataclass(frozen=True)
+class OracleRun:
+    """The warnings-only arm of one scenario with the oracle's risks at its ticks."""
+
+    seed: int
+    duration_s: float
+    cte_violation_s: float | None
+    he_violation_s: float | None
+    max_abs_cte_m: float
+    ticks: tuple[tuple[float, float, float, float], ...]  # (t s, |cte| m, p_wait, p_free)
+
+    @property
+    def nominal(self) -> bool:
+        return self.cte_violation_s is None and self.he_violation_s is None
+
+
+def scan(
+    seed: int,
+    scenario,
+    rollouts: int = 100,
+    gate_m: float = 2.0,
+    horizon_s: float = 5.0,
+    earliest_s: float = 10.0,
+    pilot_reaction_s: float = 1.0,
+    max_s: float = 400.0,
+    linger_s: float = 3.0,
+) -> OracleRun:
+    """Step the warnings-only arm of ``seed`` exactly as harness.sim_driver.world_outcome
+    does with no action; at every control tick from ``earliest_s`` until the first cte
+    violation where |cte| >= ``gate_m``, the oracle's p_wait and p_free (module doc)."""
+    from sim.ads.emulation import make_world
+
+    world = make_world(scenario, seed)
+    period = world.config.control_period_s
+    he_thr = math.radians(5.0)
+    fc_v = fh_v = ended_s = None
+    max_c = abs(float(world.cte_m[0]))
+    ticks = []
+    while True:
+        t = world.t_s
+        if (ended_s is not None and t >= ended_s + linger_s) or t >= max_s:
+            break
+        world.step()
+        t = world.t_s
+        c, h = abs(float(world.cte_m[0])), abs(float(world.he_rad[0]))
+        max_c = max(max_c, c)
+        if fc_v is None and c >= CTE_LIMIT_M:
+            fc_v = t
+        if fh_v is None and h >= he_thr:
+            fh_v = t
+        if ended_s is None and bool(world.done[0]):
+            ended_s = t
+        tick = world.step_count % world.config.steps_per_control == 0
+        if tick and fc_v is None and ended_s is None and t >= earliest_s - 1e-9 and c >= gate_m:
+            k = world.step_count // world.config.steps_per_control
+            p_wait = violation_risk(
+                world, rollouts, _fork_seed(seed, k, 0), WAIT_HORIZON_S, period + pilot_reaction_s
+            )
+            p_free = violation_risk(world, rollouts, _fork_seed(seed, k, 1), horizon_s, None)
+            ticks.append((round(t, 3), round(c, 3), p_wait, p_free))
+    return OracleRun(seed, world.t_s, fc_v, fh_v, max_c, tuple(ticks))
+
+
+def _scan_job(args):
+    return scan(*args)
+
+
+def _outcome_job(args) -> float | None:
+    from harness.sim_driver import world_outcome
+
+    return world_outcome(*args, profile="ardupilot-plane")[0]
+
+
+def first_action_s(run: OracleRun, p_star: float) -> float | None:
+    """The oracle's first action: the first tick with p_wait >= p_star (None: never)."""
+    return next((t for t, _c, pw, _pf in run.ticks if pw >= p_star), None)
+
+
+def action_onsets(run: OracleRun, p_star: float, period_s: float = 1.0) -> int:
+    """Onsets of p_wait >= p_star over the run's rolled-out ticks (a tick not rolled out, below
+    the gate, counts as p = 0, so consecutive means one control period apart)."""
+    n, last = 0, None
+    for t, _c, pw, _pf in run.ticks:
+        if pw >= p_star:
+            if last is None or t - last > period_s + 1e-6:
+                n += 1
+            last = t
+    return n
+
+
+def frontier(runs, outcomes, thresholds, min_forecastable_s: float) -> list[dict]:
+    """Per threshold: prevented share (``outcomes[(seed, p*)]``: the enabled arm's first cte
+    violation s or None) and false interventions per nominal hour. Pure."""
+    from bench.closed_loop import wilson_ci95
+    from models.alarm_events import poisson_rate_ci95
+
+    nominal = [r for r in runs if r.nominal]
+    hours = sum(r.duration_s for r in nominal) / 3600.0
+    out = []
+    for p in thresholds:
+        pre = [r for r in runs if r.cte_violation_s is not None]
+        pre = [r for r in pre if r.cte_violation_s >= min_forecastable_s]
+        prevented = sum(1 for r in pre if outcomes.get((r.seed, p), r.cte_violation_s) is None)
+        fi = sum(action_onsets(r, p) for r in nominal)
+        out.append(
+            {
+                "p_star": p,
+                "violations_preventable": len(pre),
+                "prevented": prevented,
+                "share_prevented": round(prevented / len(pre), 3) if pre else None,
+                "share_prevented_ci95": wilson_ci95(prevented, len(pre)),
+                "false_interventions": fi,
+                "false_interventions_per_hour": round(fi / hours, 2) if hours else None,
+                "false_interventions_per_hour_ci95": poisson_rate_ci95(fi, hours),
+                "runs_with_false_intervention": sum(
+                    1 for r in nominal if first_action_s(r, p) is not None
+                ),
+            }
+        )
+    return out
+
+
+def evaluate(
+    n: int,
+    seed0: int,
+    rollouts: int,
+    gate_m: float,
+    horizon_s: float,
+    min_forecastable_s: float,
+    thresholds,
+    workers: int,
+    start_limit: float = 4.0,
+    progress: bool = True,
+    save_runs: str | None = None,
+) -> dict:
+    """The frontier over ``n`` scenarios of the closed loop's draw; ``save_runs``: also write
+    every run's ticks and the enabled arms' outcomes there (JSON) for another look."""
+    from bench.closed_loop import scenarios_for
+
+    scen = scenarios_for(n, seed0, start_limit or None)
+    jobs = [(seed0 + i, scen[i], rollouts, gate_m, horizon_s, min_forecastable_s) for i in range(n)]
+    from tqdm import tqdm
+
+    bar = tqdm(total=n, desc="oracle", file=sys.stderr, disable=not progress)
+    runs: list[OracleRun] = []
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        for r in pool.map(_scan_job, jobs, chunksize=1):
+            runs.append(r)
+            bar.update(1)
+    bar.close()
+    by_seed = {seed0 + i: scen[i] for i in range(n)}
+    # The enabled arm of each distinct (run, first action) pair, re-simulated with the true noise.
+    acts = sorted(
+        {
+            (r.seed, t_a)
+            for r in runs
+            if r.cte_violation_s is not None
+            for t_a in (first_action_s(r, p) for p in thresholds)
+            if t_a is not None
+        }
+    )
+    with ProcessPoolExecutor(max_workers=workers) as pool:
+        jobs = [(s, by_seed[s], "manual", t_a) for s, t_a in acts]
+        first_v = dict(zip(acts, pool.map(_outcome_job, jobs, chunksize=4), strict=True))
+    outcomes = {
+        (r.seed, p): first_v[(r.seed, t_a)]
+        for r in runs
+        if r.cte_violation_s is not None
+        for p in thresholds
+        if (t_a := first_action_s(r, p)) is not None
+    }
+    if save_runs:
+        with open(save_runs, "w") as f:
+            json.dump(
+                {
+                    "runs": [dataclasses.asdict(r) for r in runs],
+                    "enabled_arm_cte_violation_s": [[s, t, v] for (s, t), v in first_v.items()],
+                },
+                f,
+            )
+    nominal = [r for r in runs if r.nominal]
+    band = [pw for r in runs for _t, c, pw, _pf in r.ticks if c < gate_m + 0.5]
+    near = sorted((r.max_abs_cte_m for r in nominal), reverse=True)
+    return {
+        "nominal": {
+            "scenarios": len(nominal),
+            "taxi_hours": round(sum(r.duration_s for r in nominal) / 3600.0, 3),
+            "runs_reaching_4m": sum(1 for x in near if x >= 4.0),
+            "runs_reaching_4_5m": sum(1 for x in near if x >= 4.5),
+        },
+        "frontier": frontier(runs, outcomes, thresholds, min_forecastable_s),
+        "gate_check": {
+            "gate_m": gate_m,
+            "ticks_in_band": len(band),
+            "max_p_wait_below_gate_plus_0_5m": round(max(band), 3) if band else None,
+        },
+        "ticks_rolled_out": sum(len(r.ticks) for r in runs),
+    }
+
+
+def main(argv=None) -> int:
+    p = argparse.ArgumentParser(
+        prog="python -m bench.oracle_bound", description=__doc__.split("\n")[0]
+    )
+    p.add_argument("--json", action="store_true", help="print one JSON object (the default)")
+    p.add_argument("--scenarios", type=int, default=60)
+    p.add_argument("--seed0", type=int, default=5000)
+    p.add_argument("--rollouts", type=int, default=100, help="Monte Carlo futures per tick")
+    p.add_argument("--gate", type=float, default=2.0, metavar="M", help="roll out where |cte| >= M")
+    p.add_argument("--horizon", type=float, default=5.0, metavar="S", help="p_free's horizon")
+    p.add_argument("--min-forecastable", type=float, default=10.0, metavar="S")
+    p.add_argument("--start-limit", type=float, default=4.0, metavar="X")
+    p.add_argument(
+        "--thresholds", default=",".join(map(str, DEFAULT_THRESHOLDS)), metavar="P,P,..."
+    )
+    p.add_argument("--workers", type=int, default=2)
+    p.add_argument("--quiet", action="store_true")
+    p.add_argument("--save-runs", metavar="OUT.json", help="every run's ticks and outcomes")
+    args = p.parse_args(argv)
+    try:
+        thresholds = tuple(float(x) for x in args.thresholds.split(","))
+    except ValueError:
+        p.error(f"--thresholds {args.thresholds!r}: expected comma-separated numbers")
+    if not all(0.0 < x <= 1.0 for x in thresholds):
+        p.error(f"--thresholds {args.thresholds!r}: expected probabilities in (0, 1]")
+    if args.scenarios < 1 or args.rollouts < 1 or args.workers < 1:
+        p.error("--scenarios, --rollouts and --workers must be positive")
+    t0 = time.perf_counter()
+    res = evaluate(
+        args.scenarios,
+        args.seed0,
+        args.rollouts,
+        args.gate,
+        args.horizon,
+        args.min_forecastable,
+        thresholds,
+        args.workers,
+        args.start_limit,
+        not args.quiet,
+        args.save_runs,
+    )
+    result = {
+        "bench": "oracle_bound",
+        "scenarios": args.scenarios,
+        "seeds": [args.seed0, args.seed0 + args.scenarios - 1],
+        "profile": "ardupilot-plane",
+        "action": "manual",
+        "rollouts": args.rollouts,
+        "wait_horizon_s": WAIT_HORIZON_S,
+        **res,
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    print(json.dumps(result))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,100 @@
+"""bench/oracle_bound.py: the full-state oracle's forks, risks and frontier counting."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from bench.oracle_bound import (
+    OracleRun,
+    action_onsets,
+    first_action_s,
+    fork,
+    frontier,
+    violation_risk,
+)
+from companion.scenario import CloudCover, PeriodOfDay, Scenario
+from sim.perception import PerceptionParams
+from sim.world import TaxiWorld, WorldConfig
+
+
+def _scenario(cte=1.0, he_deg=0.0):
+    return Scenario(PeriodOfDay.MORNING, CloudCover.NONE, cte, np.radians(he_deg))
+
+
+def test_fork_of_a_noiseless_world_continues_the_same_trajectory():
+    """Rule: a fork copies the whole state; with a perfect estimator (no randomness left) every
+    copy follows the original step for step, bit for bit."""
+    cfg = WorldConfig(perception=PerceptionParams(perfect=True))
+    w = TaxiWorld([_scenario(2.0, 3.0)], seed=3, config=cfg)
+    for _ in range(137):  # off a control tick, mid-manoeuvre
+        w.step()
+    f = fork(w, 3, seed=99)
+    for _ in range(400):
+        w.step()
+        f.step()
+        assert np.array_equal(f.cte_m, np.repeat(w.cte_m, 3))
+        assert np.array_equal(f.he_rad, np.repeat(w.he_rad, 3))
+        assert np.array_equal(f.done, np.repeat(w.done, 3))
+
+
+def test_forks_start_equal_and_draw_their_own_futures():
+    """Rule: the forks share the present (state and hidden estimator errors) and differ only in
+    future noise, deterministically in the fork seed."""
+    w = TaxiWorld([_scenario(-3.0)], seed=3)
+    for _ in range(140):
+        w.step()
+    a, b = fork(w, 4, seed=7), fork(w, 4, seed=7)
+    assert np.all(a.cte_m == w.cte_m[0])
+    np.testing.assert_array_equal(
+        a.perception.state.ou_slow, np.repeat(w.perception.state.ou_slow, 4, 0)
+    )
+    for _ in range(200):
+        a.step()
+        b.step()
+    np.testing.assert_array_equal(a.cte_m, b.cte_m)
+    assert len(np.unique(a.cte_m)) == 4
+
+
+def test_risk_is_one_past_the_limit_and_zero_on_a_noiseless_centerline():
+    """Rule: p counts forks reaching |cte| >= 5 m within the horizon."""
+    past = TaxiWorld([_scenario(5.2)], seed=1)
+    assert violation_risk(past, 8, 5, 2.0, None) == 1.0
+    cfg = WorldConfig(perception=PerceptionParams(perfect=True))
+    calm = TaxiWorld([_scenario(0.0)], seed=1, config=cfg)
+    assert violation_risk(calm, 8, 5, 5.0, None) == 0.0
+
+
+def _run(seed, ticks, cte_v=None, duration=3600.0):
+    return OracleRun(seed, duration, cte_v, None, 4.0, tuple(ticks))
+
+
+def test_frontier_counts_onsets_on_nominal_runs_and_prevention_from_outcomes():
+    """Rule: a false intervention is each onset of p_wait >= p* in a nominal run (ticks one
+    period apart are one onset); a violation is prevented when the enabled arm, started at the
+    first such tick, never violates."""
+    nominal = _run(1, [(20.0, 3.0, 0.3, 0.5), (21.0, 3.5, 0.6, 0.9), (30.0, 3.0, 0.3, 0.2)])
+    viol = _run(2, [(40.0, 4.0, 0.2, 1.0), (41.0, 4.5, 0.8, 1.0)], cte_v=43.0)
+    early = _run(3, [], cte_v=5.0)  # before the forecastable time: not counted
+    assert action_onsets(nominal, 0.25) == 2
+    assert action_onsets(nominal, 0.5) == 1
+    assert first_action_s(viol, 0.5) == 41.0
+    outcomes = {(2, 0.25): None, (2, 0.5): 44.0}  # acting at 40 s prevents, at 41 s does not
+    rows = frontier([nominal, viol, early], outcomes, (0.25, 0.5, 0.9), 10.0)
+    by_p = {r["p_star"]: r for r in rows}
+    assert by_p[0.25]["false_interventions"] == 2
+    assert by_p[0.25]["false_interventions_per_hour"] == 2.0
+    assert by_p[0.25]["prevented"] == 1 and by_p[0.25]["violations_preventable"] == 1
+    assert by_p[0.5]["prevented"] == 0 and by_p[0.5]["false_interventions"] == 1
+    assert by_p[0.9]["prevented"] == 0 and by_p[0.9]["runs_with_false_intervention"] == 0
+
+
+@pytest.mark.parametrize("bad", ["0", "x", "1.5"])
+def test_cli_refuses_bad_thresholds(bad, capsys):
+    """Rule: thresholds are probabilities in (0, 1]; anything else is a usage error."""
+    from bench.oracle_bound import main
+
+    with pytest.raises(SystemExit) as e:
+        main(["--thresholds", bad, "--scenarios", "1"])
+    assert e.value.code == 2
+    assert "--thresholds" in capsys.readouterr().err
