@@ -98,3 +98,20 @@ def test_cli_refuses_bad_thresholds(bad, capsys):
         main(["--thresholds", bad, "--scenarios", "1"])
     assert e.value.code == 2
     assert "--thresholds" in capsys.readouterr().err
+
+
+def test_scan_steps_the_warnings_only_arm_as_world_outcome_does():
+    """Rule: the oracle's runs are the closed loop's (same world, same stepping): first
+    violations, maximum |cte| and duration equal harness.sim_driver.world_outcome's with no
+    action (a gate no tick reaches: nothing is rolled out)."""
+    from bench.closed_loop import scenarios_for
+    from bench.oracle_bound import scan
+    from harness.sim_driver import world_outcome
+
+    sc = scenarios_for(4, 11000, 4.0)
+    for i in range(2):
+        run = scan(11000 + i, sc[i], rollouts=2, gate_m=1e9)
+        fc_v, fh_v, max_c, dur = world_outcome(11000 + i, sc[i], None, None)
+        assert (run.cte_violation_s, run.he_violation_s) == (fc_v, fh_v)
+        assert run.max_abs_cte_m == max_c and run.duration_s == dur
+        assert run.ticks == ()
