@@ -24,8 +24,12 @@ cte violations prevented (the enabled arm re-simulated with the true noise from 
 action, ``harness.sim_driver.world_outcome``), false interventions per nominal taxi hour
 (``false_interventions``: onsets of ``p_wait >= p*`` in runs without any violation, counted
 in the warnings-only arm as the closed loop counts every request; ``runs_with_false_intervention``
-beside it). No monitor that sees less than the simulator's state can beat this frontier, up to
-the Monte Carlo error of ``--rollouts`` draws and the tick cadence.
+beside it). Every row is a policy actually run, so a point that a monitor knowing the state
+can reach: what the budget asks is possible in this world where a row meets it. It is not a
+strict bound on every monitor: acting earlier than the last moment prevents some violations
+the oracle lets through (at the price of false interventions), the oracle acts only at the
+1 Hz ticks, and with ``--rollouts`` 100 a threshold of 0.01 fires on one violating future of
+100 (Monte Carlo noise adds false interventions at the smallest thresholds).
 
 Ticks where |cte| < ``--gate`` m are not rolled out (p = 0 assumed); ``gate_check`` reports
 the largest p seen in the band just above the gate, which says whether the gate is low enough.
