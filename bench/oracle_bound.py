@@ -40,7 +40,6 @@ from __future__ import annotations
 import argparse
 import dataclasses
 import json
-import math
 import sys
 import time
 from concurrent.futures import ProcessPoolExecutor
@@ -140,40 +139,32 @@ def scan(
     max_s: float = 400.0,
     linger_s: float = 3.0,
 ) -> OracleRun:
-    """Step the warnings-only arm of ``seed`` exactly as harness.sim_driver.world_outcome
-    does with no action; at every control tick from ``earliest_s`` until the first cte
-    violation where |cte| >= ``gate_m``, the oracle's p_wait and p_free (module doc)."""
-    from sim.ads.emulation import make_world
+    """The warnings-only arm of ``seed`` (harness.sim_driver.world_outcome with no action);
+    at every control tick from ``earliest_s`` until the first cte violation or the run's end
+    where |cte| >= ``gate_m``, the oracle's p_wait and p_free (module doc)."""
+    from harness.sim_driver import world_outcome
 
-    world = make_world(scenario, seed)
-    period = world.config.control_period_s
-    he_thr = math.radians(5.0)
-    fc_v = fh_v = ended_s = None
-    max_c = abs(float(world.cte_m[0]))
     ticks = []
-    while True:
+    violated = False
+
+    def on_step(world) -> None:
+        nonlocal violated
+        c = abs(float(world.cte_m[0]))
+        violated = violated or c >= CTE_LIMIT_M
+        cfg = world.config
+        k, rest = divmod(world.step_count, cfg.steps_per_control)
         t = world.t_s
-        if (ended_s is not None and t >= ended_s + linger_s) or t >= max_s:
-            break
-        world.step()
-        t = world.t_s
-        c, h = abs(float(world.cte_m[0])), abs(float(world.he_rad[0]))
-        max_c = max(max_c, c)
-        if fc_v is None and c >= CTE_LIMIT_M:
-            fc_v = t
-        if fh_v is None and h >= he_thr:
-            fh_v = t
-        if ended_s is None and bool(world.done[0]):
-            ended_s = t
-        tick = world.step_count % world.config.steps_per_control == 0
-        if tick and fc_v is None and ended_s is None and t >= earliest_s - 1e-9 and c >= gate_m:
-            k = world.step_count // world.config.steps_per_control
-            p_wait = violation_risk(
-                world, rollouts, _fork_seed(seed, k, 0), WAIT_HORIZON_S, period + pilot_reaction_s
-            )
-            p_free = violation_risk(world, rollouts, _fork_seed(seed, k, 1), horizon_s, None)
-            ticks.append((round(t, 3), round(c, 3), p_wait, p_free))
-    return OracleRun(seed, world.t_s, fc_v, fh_v, max_c, tuple(ticks))
+        if rest or violated or world.done[0] or t < earliest_s - 1e-9 or c < gate_m:
+            return
+        wait_s = cfg.control_period_s + pilot_reaction_s
+        p_wait = violation_risk(world, rollouts, _fork_seed(seed, k, 0), WAIT_HORIZON_S, wait_s)
+        p_free = violation_risk(world, rollouts, _fork_seed(seed, k, 1), horizon_s, None)
+        ticks.append((round(t, 3), round(c, 3), p_wait, p_free))
+
+    fc_v, fh_v, max_c, dur = world_outcome(
+        seed, scenario, None, None, pilot_reaction_s, linger_s, max_s, on_step=on_step
+    )
+    return OracleRun(seed, dur, fc_v, fh_v, max_c, tuple(ticks))
 
 
 def _scan_job(args):
@@ -212,9 +203,10 @@ def frontier(runs, outcomes, thresholds, min_forecastable_s: float) -> list[dict
     nominal = [r for r in runs if r.nominal]
     hours = sum(r.duration_s for r in nominal) / 3600.0
     out = []
+    pre = [
+        r for r in runs if r.cte_violation_s is not None and r.cte_violation_s >= min_forecastable_s
+    ]
     for p in thresholds:
-        pre = [r for r in runs if r.cte_violation_s is not None]
-        pre = [r for r in pre if r.cte_violation_s >= min_forecastable_s]
         prevented = sum(1 for r in pre if outcomes.get((r.seed, p), r.cte_violation_s) is None)
         fi = sum(action_onsets(r, p) for r in nominal)
         out.append(
@@ -295,13 +287,12 @@ def evaluate(
             )
     nominal = [r for r in runs if r.nominal]
     band = [pw for r in runs for _t, c, pw, _pf in r.ticks if c < gate_m + 0.5]
-    near = sorted((r.max_abs_cte_m for r in nominal), reverse=True)
     return {
         "nominal": {
             "scenarios": len(nominal),
             "taxi_hours": round(sum(r.duration_s for r in nominal) / 3600.0, 3),
-            "runs_reaching_4m": sum(1 for x in near if x >= 4.0),
-            "runs_reaching_4_5m": sum(1 for x in near if x >= 4.5),
+            "runs_reaching_4m": sum(1 for r in nominal if r.max_abs_cte_m >= 4.0),
+            "runs_reaching_4_5m": sum(1 for r in nominal if r.max_abs_cte_m >= 4.5),
         },
         "frontier": frontier(runs, outcomes, thresholds, min_forecastable_s),
         "gate_check": {

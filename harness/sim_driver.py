@@ -330,6 +330,7 @@ def world_outcome(
     world_config=None,
     with_departure: bool = False,
     profile: str = "ardupilot-rover",
+    on_step=None,
 ) -> tuple[float | None, float | None, float, float]:
     """The world alone with the autopilot's reaction to one accepted command at ``action_t_s``
     (simulated s, a control-cycle time), stepped exactly as :func:`run_closed_loop` steps it:
@@ -338,7 +339,8 @@ def world_outcome(
     action. Returns (first cte violation s, first he violation s, max |cte| m, duration s) and
     with ``with_departure`` the first departure s (ADS; None: none) too. Lets a policy sweep
     evaluate many alarm timings without re-running the monitor. ``world_config``: as
-    :func:`run_closed_loop`'s."""
+    :func:`run_closed_loop`'s. ``on_step(world)`` sees the world after every step (e.g. to
+    fork it: bench/oracle_bound.py)."""
     from sim.ads.emulation import make_world, off_road
 
     world = make_world(scenario, seed, world_config)
@@ -368,6 +370,8 @@ def world_outcome(
             bool(world.done[0]) or stopped_s is not None or departed_s is not None
         ):
             ended_s = t
+        if on_step is not None:
+            on_step(world)
         if not acted and int(round(t * 1e9)) >= int(round(action_t_s * 1e9)):
             acted = True
             if action in ("hold", "disarm"):
