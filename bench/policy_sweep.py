@@ -51,9 +51,13 @@ GRID = {
     "hysteresis_cycles": (5,),
     "he_quantile": (0.0,),  # he's own decision quantile (requirements.he.policy); 0: "quantile"
     "he_debounce_cycles": (0,),  # he's own debounce; 0: "debounce_cycles"
+    "margin_delta": (0.0,),  # s added to the recorded stop_needed_s: stopping.margin_s moved
 }
-# Not PolicyConfig fields: RequirementConfig.intervene of he, he's own decision quantile
-_NOT_POLICY = ("he_intervene", "he_quantile", "he_debounce_cycles")
+# Not PolicyConfig fields: RequirementConfig.intervene of he, he's own decision quantile, the
+# stop gate's margin change
+_NOT_POLICY = ("he_intervene", "he_quantile", "he_debounce_cycles", "margin_delta")
+# An intervene_quantile between two of the model's levels is replayed on a column
+# interpolated between them (_with_level); the live monitor accepts only the model's levels.
 
 
 def record(seed, scenario, cfg, forecasters, max_s: float = 400.0):
@@ -97,9 +101,34 @@ def _requantile(f, q: float):
     )  # fmt: skip
 
 
-def replay_policy(rows, pcfg, he_intervene: bool = True, he_pcfg=None):
+def _with_level(f, q: float):
+    """``f`` with a column for level ``q`` added when the model has none: interpolated per step
+    on the normal-score scale between the nearest levels below and above (q0.8 between q0.5
+    and q0.95: q0.5 + 0.512 (q0.95 - q0.5)); ``f`` itself when it has the level, when q is 0
+    (the gate off) or outside the model's levels."""
+    from statistics import NormalDist
+
+
+    if f is None or q <= 0.0 or any(abs(lv - q) < 1e-9 for lv in f.levels):
+        return f
+    below = [lv for lv in f.levels if lv < q]
+    above = [lv for lv in f.levels if lv > q]
+    if not below or not above:
+        return f
+    lo, hi = max(below), min(above)
+    z = NormalDist().inv_cdf
+    w = (z(q) - z(lo)) / (z(hi) - z(lo))
+    cols = f.quantiles[:, [f.levels.index(lo), f.levels.index(hi)]]
+    col = cols[:, 0] + w * (cols[:, 1] - cols[:, 0])
+    return dataclasses.replace(
+        f, levels=(*f.levels, q), quantiles=np.column_stack([f.quantiles, col])
+    )
+
+
+def replay_policy(rows, pcfg, he_intervene: bool = True, he_pcfg=None, margin_delta: float = 0.0):
     """(alerts [(t_s, kind, req)], first action (t_s, req) or None, number of action
-    requests) under policy ``pcfg`` (he under ``he_pcfg`` when given)."""
+    requests) under policy ``pcfg`` (he under ``he_pcfg`` when given), the recorded
+    ``stop_needed_s`` moved by ``margin_delta`` seconds (a change of stopping.margin_s)."""
     from companion.policy import RequirementPolicy
 
     pols = {}
@@ -117,7 +146,9 @@ def replay_policy(rows, pcfg, he_intervene: bool = True, he_pcfg=None):
                 act = he_intervene or req.value != "he"
                 own = he_pcfg if he_pcfg is not None and req.value == "he" else pcfg
                 pol = pols[req] = RequirementPolicy(req, own, act)
-            _d, al, acts = pol.step(t_ns, _requantile(f, pol.cfg.quantile), m, reason, needed)
+            f = _with_level(_requantile(f, pol.cfg.quantile), pol.cfg.intervene_quantile)
+            lead = None if needed is None else needed + margin_delta
+            _d, al, acts = pol.step(t_ns, f, m, reason, lead)
             alerts.extend((a.t_ns / 1e9, a.kind.value, req.value) for a in al)
             if acts:
                 n_req += len(acts)
@@ -161,6 +192,7 @@ def score(
     he_intervene: bool = True,
     he_quantile: float = 0.0,
     he_debounce: int = 0,
+    margin_delta: float = 0.0,
 ) -> dict:
     from harness.sim_driver import world_outcome
 
@@ -174,7 +206,7 @@ def score(
     false_int = false_warn = 0
     false_by_req = {"cte": 0, "he": 0}
     for seed, sc, run, rows in recs:
-        alerts, first, n_req = replay_policy(rows, pcfg, he_intervene, he_pcfg)
+        alerts, first, n_req = replay_policy(rows, pcfg, he_intervene, he_pcfg, margin_delta)
         off = {"cte": run.first_cte_violation_s, "he": run.first_he_violation_s}
         if off["cte"] is None and off["he"] is None:
             nominal_h += run.duration_s / 3600
@@ -204,6 +236,7 @@ def score(
     out["he_intervene"] = he_intervene
     out["he_quantile"] = he_pcfg.quantile
     out["he_debounce_cycles"] = he_pcfg.debounce_cycles
+    out["margin_delta"] = margin_delta
     for r, (n, k, leads) in res.items():
         out[f"{r}_preventable"] = n
         out[f"{r}_share_prevented"] = round(k / n, 3) if n else None
@@ -245,8 +278,11 @@ def sweep(recs, cfg, actions, min_forecastable_s: float, top: int, grid_axes=Non
             kw = dict(zip(axes, combo, strict=True))
             he_int = kw.pop("he_intervene")
             he_q, he_d = kw.pop("he_quantile"), kw.pop("he_debounce_cycles")
+            delta = kw.pop("margin_delta")
             pcfg = dataclasses.replace(cur, **kw)
-            grid.append(score(recs, pcfg, action, min_forecastable_s, cache, he_int, he_q, he_d))
+            grid.append(
+                score(recs, pcfg, action, min_forecastable_s, cache, he_int, he_q, he_d, delta)
+            )
         grid.sort(key=_rank)
         # The quietest policy that still prevents >= 90 % of the cte violations.
         ok90 = [r for r in grid if (r["cte_share_prevented"] or 0) >= 0.9]

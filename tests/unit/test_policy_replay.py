@@ -83,3 +83,75 @@ def test_each_ads_run_s_monitor_is_told_that_run_s_weather():
     assert run.max_abs_cte_m < 1.0
     assert any(per[Requirement.CTE][0] is not None for _t, _a, per, _n in rows)  # it forecast
     assert not run.outcomes and not [a for a in run.alerts if a.requirement == "cte"]
+
+
+def _forecast(levels, cols):
+    import numpy as np
+
+    from companion.decisions import Forecast
+
+    q = np.column_stack(cols).astype(float)
+    tail = q[:, -1]
+    return Forecast(
+        Requirement.CTE, 0, 1.0, tuple(levels), q, levels[-1], tail, float(tail.max()),
+        bool(tail.max() >= 0), None, 0,
+    )  # fmt: skip
+
+
+def test_a_gate_level_between_the_models_is_interpolated_on_the_normal_score_scale():
+    """Rule: the sweep replays an intervene_quantile the model does not produce (q0.8) on a
+    column between its nearest levels, placed by the normal scores (z(0.8) / z(0.95) = 0.512
+    of the way from q0.5 to q0.95); a level the model has, and a gate that is off, leave the
+    forecast as it is."""
+    from statistics import NormalDist
+
+    import numpy as np
+
+    from bench.policy_sweep import _with_level
+
+    f = _forecast((0.5, 0.95, 0.995), ([-1.0, 0.0], [0.0, 2.0], [1.0, 3.0]))
+    g = _with_level(f, 0.8)
+    w = NormalDist().inv_cdf(0.8) / NormalDist().inv_cdf(0.95)
+    assert g.levels == (0.5, 0.95, 0.995, 0.8)
+    np.testing.assert_allclose(g.quantiles[:, -1], [-1.0 + w, 0.0 + 2.0 * w])
+    np.testing.assert_array_equal(g.quantiles[:, :3], f.quantiles)
+    assert g.q == f.q and g.tail is f.tail  # the decision quantile is untouched
+    assert _with_level(f, 0.95) is f and _with_level(f, 0.0) is f
+    assert _with_level(f, 0.3) is f  # below the model's levels: nothing to interpolate
+
+
+def test_the_interpolated_level_times_the_gate_between_its_neighbours(recorded):
+    """Rule: the stop gate on the interpolated q0.8 acts no earlier than on q0.95 and no
+    later than on the median (the quantile paths are ordered, so their breach times are)."""
+    from bench.policy_sweep import replay_policy
+
+    cfg, _run, rows = recorded
+    pol = dataclasses.replace(  # no waits: the gate alone times the request
+        cfg.policy_for(Requirement.CTE), debounce_cycles=1, escalate_after_s=0.0
+    )
+    levels = next(p[Requirement.CTE][0].levels for *_, p, _n in rows if p[Requirement.CTE][0])
+    if 0.5 not in levels or 0.95 not in levels:
+        pytest.skip(f"the test forecaster's levels {levels} lack q0.5 or q0.95")
+    t = {}
+    for q in (0.95, 0.8, 0.5):
+        _al, first, _n = replay_policy(rows, dataclasses.replace(pol, intervene_quantile=q))
+        t[q] = first[0] if first else float("inf")
+    assert t[0.95] <= t[0.8] <= t[0.5]
+    assert t[0.95] < t[0.5]  # this fog run's paths are far enough apart to show it
+
+
+def test_a_margin_change_moves_the_recorded_stop_lead(recorded):
+    """Rule: ``margin_delta`` replays a change of stopping.margin_s as the recorded
+    stop_needed_s plus the change: the same as rows recorded with that lead, and a larger
+    margin never acts later."""
+    from bench.policy_sweep import replay_policy
+
+    cfg, _run, rows = recorded
+    pol = dataclasses.replace(
+        cfg.policy_for(Requirement.CTE), debounce_cycles=1, escalate_after_s=0.0
+    )
+    shifted = [(t, a, per, None if n is None else n - 2.0) for t, a, per, n in rows]
+    assert replay_policy(rows, pol, margin_delta=-2.0) == replay_policy(shifted, pol)
+    firsts = [replay_policy(rows, pol, margin_delta=d)[1] for d in (1.0, 0.0, -2.0)]
+    times = [f[0] if f else float("inf") for f in firsts]
+    assert times == sorted(times) and times[0] < times[-1]
