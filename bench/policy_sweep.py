@@ -108,7 +108,6 @@ def _with_level(f, q: float):
     (the gate off) or outside the model's levels."""
     from statistics import NormalDist
 
-
     if f is None or q <= 0.0 or any(abs(lv - q) < 1e-9 for lv in f.levels):
         return f
     below = [lv for lv in f.levels if lv < q]
