@@ -31,6 +31,15 @@ the oracle lets through (at the price of false interventions), the oracle acts o
 1 Hz ticks, and with ``--rollouts`` 100 a threshold of 0.01 fires on one violating future of
 100 (Monte Carlo noise adds false interventions at the smallest thresholds).
 
+Restricted oracles (``--forget drift,lock,fast``): which part of that knowledge makes the
+oracle's few false interventions? Each named part of the estimator's hidden error state is
+redrawn in every fork from its law given the rest (:func:`forget_state`), so the oracle
+acts on the risk an observer without that part would compute: ``drift`` (where the slowly
+drifting error is heading: the OU process under its 4 s low-pass; its current level stays
+known), ``lock`` (a lock's target and ramp; that a lock is on, and its current offset, stay
+known), ``fast`` (the 0.4 s noise). The enabled arm is re-simulated with the true noise as
+before; only the oracle's decision changes.
+
 Ticks where |cte| < ``--gate`` m are not rolled out (p = 0 assumed); ``gate_check`` reports
 the largest p seen in the band just above the gate, which says whether the gate is low enough.
 """
@@ -72,10 +81,47 @@ _VEHICLE_STATE = (
 )
 
 
-def fork(world, k: int, seed: int):
+# What a restricted oracle may be made to forget (``--forget``): hidden parts of the
+# estimator's error state (sim/perception.py), each redrawn per fork from its distribution
+# given what the oracle still knows (module doc, "Restricted oracles").
+FORGETTABLE = ("drift", "lock", "fast")
+
+
+def forget_state(st, rng: np.random.Generator, forget, tau_slow_s: float, tau_smooth_s: float):
+    """Redraw the parts ``forget`` of a fork's PerceptionState ``st`` (arrays of k copies) in
+    place. ``drift``: the OU process under the 4 s low-pass, given its low-passed value (the
+    error the estimator shows, up to its fast noise): Gaussian with mean the low-passed value
+    and variance tau_smooth / (tau_slow + tau_smooth), which is the stationary law of an OU
+    process of unit variance seen through a first-order low-pass; its low-passed value then
+    keeps its level and loses its rate. ``lock``: a lock's target and ramp, given that a
+    lock is on and its current offset (target on the offset's side, |target| uniform on
+    [max(5.5, |offset|), 9] m, ramp uniform on [0.1, 0.35] m/s: the model's priors, with the
+    same bounds). ``fast``: the 0.4 s OU noise, from its stationary law."""
+    unknown = set(forget) - set(FORGETTABLE)
+    if unknown:
+        raise ValueError(f"cannot forget {sorted(unknown)}: expected some of {FORGETTABLE}")
+    k = st.ou_slow.shape[0]
+    if "drift" in forget:
+        sd = (tau_smooth_s / (tau_slow_s + tau_smooth_s)) ** 0.5
+        st.ou_slow[:] = st.slow_smooth + sd * rng.standard_normal(st.ou_slow.shape)
+    if "fast" in forget:
+        st.ou_fast[:] = rng.standard_normal(st.ou_fast.shape)
+    if "lock" in forget and st.locked.any():
+        lo = np.maximum(5.5, np.abs(st.lock_offset_m))
+        side = np.where(
+            st.lock_offset_m != 0.0, np.sign(st.lock_offset_m), np.sign(st.lock_target_m)
+        )
+        size = lo + (np.maximum(lo, 9.0) - lo) * rng.random(k)
+        ramp = 0.1 + 0.25 * rng.random(k)
+        st.lock_target_m[:] = np.where(st.locked, side * size, st.lock_target_m)
+        st.lock_ramp_mps[:] = np.where(st.locked, ramp, st.lock_ramp_mps)
+
+
+def fork(world, k: int, seed: int, forget=()):
     """``k`` copies of vehicle 0 of ``world`` (a sim.world.TaxiWorld) in a new world whose
     future randomness comes from ``seed`` (vehicle j: ``(seed, j)``): the same state, the
-    same scenario and config, different futures."""
+    same scenario and config, different futures; ``forget``: parts of the estimator's hidden
+    state each copy draws afresh (:func:`forget_state`, from ``seed``)."""
     from sim.world import TaxiWorld
 
     w = TaxiWorld([world.scenarios[0]] * k, world.runway, seed, world.config)
@@ -87,15 +133,21 @@ def fork(world, k: int, seed: int):
     for f in dataclasses.fields(src):
         setattr(dst, f.name, np.repeat(np.asarray(getattr(src, f.name))[:1], k, axis=0))
     w.perception._started = True
+    if forget:
+        pp = world.perception.params
+        rng = np.random.Generator(
+            np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(1 << 20,)))
+        )
+        forget_state(dst, rng, forget, pp.tau_slow_s, pp.tau_smooth_s)
     return w
 
 
 def violation_risk(
-    world, k: int, seed: int, horizon_s: float, pilot_after_s: float | None
+    world, k: int, seed: int, horizon_s: float, pilot_after_s: float | None, forget=()
 ) -> float:
     """Share of ``k`` forks of ``world`` reaching |cte| >= 5 m within ``horizon_s``, the pilot
     steering on the true state from ``pilot_after_s`` on (None: never)."""
-    w = fork(world, k, seed)
+    w = fork(world, k, seed, forget)
     t0 = w.t_s
     pilot_at = None if pilot_after_s is None else t0 + pilot_after_s
     hit = np.abs(w.cte_m) >= CTE_LIMIT_M
@@ -138,6 +190,7 @@ def scan(
     pilot_reaction_s: float = 1.0,
     max_s: float = 400.0,
     linger_s: float = 3.0,
+    forget: tuple[str, ...] = (),
 ) -> OracleRun:
     """The warnings-only arm of ``seed`` (harness.sim_driver.world_outcome with no action);
     at every control tick from ``earliest_s`` until the first cte violation or the run's end
@@ -157,8 +210,10 @@ def scan(
         if rest or violated or world.done[0] or t < earliest_s - 1e-9 or c < gate_m:
             return
         wait_s = cfg.control_period_s + pilot_reaction_s
-        p_wait = violation_risk(world, rollouts, _fork_seed(seed, k, 0), WAIT_HORIZON_S, wait_s)
-        p_free = violation_risk(world, rollouts, _fork_seed(seed, k, 1), horizon_s, None)
+        p_wait = violation_risk(
+            world, rollouts, _fork_seed(seed, k, 0), WAIT_HORIZON_S, wait_s, forget
+        )
+        p_free = violation_risk(world, rollouts, _fork_seed(seed, k, 1), horizon_s, None, forget)
         ticks.append((round(t, 3), round(c, 3), p_wait, p_free))
 
     fc_v, fh_v, max_c, dur = world_outcome(
@@ -168,7 +223,8 @@ def scan(
 
 
 def _scan_job(args):
-    return scan(*args)
+    *pos, forget = args
+    return scan(*pos, forget=forget)
 
 
 def _outcome_job(args) -> float | None:
@@ -239,13 +295,17 @@ def evaluate(
     start_limit: float = 4.0,
     progress: bool = True,
     save_runs: str | None = None,
+    forget: tuple[str, ...] = (),
 ) -> dict:
     """The frontier over ``n`` scenarios of the closed loop's draw; ``save_runs``: also write
     every run's ticks and the enabled arms' outcomes there (JSON) for another look."""
     from bench.closed_loop import scenarios_for
 
     scen = scenarios_for(n, seed0, start_limit or None)
-    jobs = [(seed0 + i, scen[i], rollouts, gate_m, horizon_s, min_forecastable_s) for i in range(n)]
+    jobs = [
+        (seed0 + i, scen[i], rollouts, gate_m, horizon_s, min_forecastable_s, forget)
+        for i in range(n)
+    ]
     from tqdm import tqdm
 
     bar = tqdm(total=n, desc="oracle", file=sys.stderr, disable=not progress)
@@ -322,7 +382,16 @@ def main(argv=None) -> int:
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--quiet", action="store_true")
     p.add_argument("--save-runs", metavar="OUT.json", help="every run's ticks and outcomes")
+    p.add_argument(
+        "--forget",
+        default="",
+        metavar="PART,...",
+        help=f"a restricted oracle: hidden state it does not know, of {','.join(FORGETTABLE)}",
+    )
     args = p.parse_args(argv)
+    forget = tuple(x for x in args.forget.split(",") if x)
+    if set(forget) - set(FORGETTABLE):
+        p.error(f"--forget {args.forget!r}: expected some of {','.join(FORGETTABLE)}")
     try:
         thresholds = tuple(float(x) for x in args.thresholds.split(","))
     except ValueError:
@@ -344,6 +413,7 @@ def main(argv=None) -> int:
         args.start_limit,
         not args.quiet,
         args.save_runs,
+        forget,
     )
     result = {
         "bench": "oracle_bound",
@@ -353,6 +423,7 @@ def main(argv=None) -> int:
         "action": "manual",
         "rollouts": args.rollouts,
         "wait_horizon_s": WAIT_HORIZON_S,
+        "forget": list(forget),
         **res,
         "wall_s": round(time.perf_counter() - t0, 1),
     }

@@ -9,12 +9,14 @@ from bench.oracle_bound import (
     OracleRun,
     action_onsets,
     first_action_s,
+    forget_state,
     fork,
     frontier,
+    main,
     violation_risk,
 )
 from companion.scenario import CloudCover, PeriodOfDay, Scenario
-from sim.perception import PerceptionParams
+from sim.perception import PerceptionParams, PerceptionState
 from sim.world import TaxiWorld, WorldConfig
 
 
@@ -115,3 +117,83 @@ def test_scan_steps_the_warnings_only_arm_as_world_outcome_does():
         assert (run.cte_violation_s, run.he_violation_s) == (fc_v, fh_v)
         assert run.max_abs_cte_m == max_c and run.duration_s == dur
         assert run.ticks == ()
+
+
+def _state(k, ou_slow, slow_smooth, offset=0.0, target=0.0, locked=False):
+    return PerceptionState(
+        ou_slow=np.tile(ou_slow, (k, 1)).astype(float),
+        ou_fast=np.full((k, 2), 2.5),
+        slow_smooth=np.tile(slow_smooth, (k, 1)).astype(float),
+        lock_target_m=np.full(k, target),
+        lock_offset_m=np.full(k, offset),
+        lock_ramp_mps=np.full(k, 0.2),
+        burst_rad=np.zeros(k),
+        locked=np.full(k, locked),
+        lock_count=np.full(k, int(locked)),
+        burst_count=np.zeros(k, np.int64),
+    )
+
+
+def test_forgetting_the_drift_keeps_the_level_and_draws_the_ou_from_its_conditional_law():
+    """Rule: ``drift`` redraws the OU process under the low-pass from N(low-passed value,
+    tau_smooth / (tau_slow + tau_smooth)) per component and leaves everything else. Tolerance:
+    5 standard errors of k = 40,000 draws (mean: sd / sqrt(k); variance: var sqrt(2 / k))."""
+    k, tau_slow, tau_smooth = 40_000, 30.0, 4.0
+    st = _state(k, [3.0, -3.0], [0.7, -0.3])
+    forget_state(st, np.random.default_rng(1), ("drift",), tau_slow, tau_smooth)
+    var = tau_smooth / (tau_slow + tau_smooth)
+    np.testing.assert_array_equal(st.slow_smooth, np.tile([0.7, -0.3], (k, 1)))
+    d = st.ou_slow - st.slow_smooth
+    assert np.all(np.abs(d.mean(0)) < 5 * np.sqrt(var / k))
+    assert np.all(np.abs(d.var(0) - var) < 5 * var * np.sqrt(2 / k))
+    assert np.all(st.ou_fast == 2.5) and np.all(st.lock_target_m == 0.0)
+
+
+def test_forgetting_the_fast_noise_draws_it_from_its_stationary_law():
+    """Rule: ``fast`` redraws the 0.4 s OU from N(0, 1); the slow state stays. 5 standard errors."""
+    k = 40_000
+    st = _state(k, [1.0, 1.0], [0.5, 0.5])
+    forget_state(st, np.random.default_rng(2), ("fast",), 30.0, 4.0)
+    assert np.all(np.abs(st.ou_fast.mean(0)) < 5 / np.sqrt(k))
+    assert np.all(np.abs(st.ou_fast.var(0) - 1.0) < 5 * np.sqrt(2 / k))
+    assert np.all(st.ou_slow == 1.0)
+
+
+def test_forgetting_the_lock_keeps_its_offset_and_side_and_draws_target_and_ramp():
+    """Rule: ``lock`` keeps that a lock is on and its current offset; the target is redrawn on
+    the offset's side with |target| in [max(5.5, |offset|), 9] m, the ramp in [0.1, 0.35] m/s;
+    a world without a lock is left as it is."""
+    k = 5_000
+    st = _state(k, [0.0, 0.0], [0.0, 0.0], offset=-6.2, target=-8.0, locked=True)
+    forget_state(st, np.random.default_rng(3), ("lock",), 30.0, 4.0)
+    assert np.all(st.locked) and np.all(st.lock_offset_m == -6.2)
+    assert np.all((st.lock_target_m <= -6.2) & (st.lock_target_m >= -9.0))
+    assert np.all((st.lock_ramp_mps >= 0.1) & (st.lock_ramp_mps <= 0.35))
+    assert st.lock_target_m.std() > 0.5 and st.lock_ramp_mps.std() > 0.05
+    free = _state(k, [0.0, 0.0], [0.0, 0.0])
+    forget_state(free, np.random.default_rng(3), ("lock",), 30.0, 4.0)
+    assert np.all(free.lock_target_m == 0.0) and np.all(free.lock_ramp_mps == 0.2)
+
+
+def test_a_fork_that_forgets_is_deterministic_in_its_seed_and_differs_only_where_told():
+    """Rule: forks forgetting the drift share the present pose and the low-passed error, draw
+    their OU afresh from the fork seed (same seed, same draws)."""
+    w = TaxiWorld([_scenario(-3.0)], seed=3)
+    for _ in range(140):
+        w.step()
+    a, b = fork(w, 50, seed=7, forget=("drift",)), fork(w, 50, seed=7, forget=("drift",))
+    np.testing.assert_array_equal(a.perception.state.ou_slow, b.perception.state.ou_slow)
+    np.testing.assert_array_equal(
+        a.perception.state.slow_smooth, np.repeat(w.perception.state.slow_smooth, 50, 0)
+    )
+    assert len(np.unique(a.perception.state.ou_slow[:, 0])) == 50
+    assert np.all(a.cte_m == w.cte_m[0])
+
+
+def test_unknown_parts_to_forget_are_refused(capsys):
+    """Rule: a part the oracle cannot forget is an error, not ignored."""
+    with pytest.raises(ValueError, match="cannot forget"):
+        forget_state(_state(2, [0, 0], [0, 0]), np.random.default_rng(0), ("pose",), 30.0, 4.0)
+    with pytest.raises(SystemExit):
+        main(["--forget", "drift,pose", "--scenarios", "1"])
+    assert "expected some of drift,lock,fast" in capsys.readouterr().err
