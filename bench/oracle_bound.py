@@ -31,13 +31,14 @@ the oracle lets through (at the price of false interventions), the oracle acts o
 1 Hz ticks, and with ``--rollouts`` 100 a threshold of 0.01 fires on one violating future of
 100 (Monte Carlo noise adds false interventions at the smallest thresholds).
 
-Restricted oracles (``--forget drift,lock,fast``): which part of that knowledge makes the
+Restricted oracles (``--forget drift,lock,fast,level``): which part of that knowledge makes the
 oracle's few false interventions? Each named part of the estimator's hidden error state is
 redrawn in every fork from its law given the rest (:func:`forget_state`), so the oracle
 acts on the risk an observer without that part would compute: ``drift`` (where the slowly
 drifting error is heading: the OU process under its 4 s low-pass; its current level stays
 known), ``lock`` (a lock's target and ramp; that a lock is on, and its current offset, stay
-known), ``fast`` (the 0.4 s noise). The enabled arm is re-simulated with the true noise as
+known), ``fast`` (the 0.4 s noise), ``level`` (the slow error's current level, known only to
+``LEVEL_SD_M``). The enabled arm is re-simulated with the true noise as
 before; only the oracle's decision changes.
 
 Ticks where |cte| < ``--gate`` m are not rolled out (p = 0 assumed); ``gate_check`` reports
@@ -84,19 +85,26 @@ _VEHICLE_STATE = (
 # What a restricted oracle may be made to forget (``--forget``): hidden parts of the
 # estimator's error state (sim/perception.py), each redrawn per fork from its distribution
 # given what the oracle still knows (module doc, "Restricted oracles").
-FORGETTABLE = ("drift", "lock", "fast")
+FORGETTABLE = ("drift", "lock", "fast", "level")
+# ``level``: how well the error's current level is known, as the cte error's standard
+# deviation in metres at degradation 1 (about the 0.4 s noise, 0.42 m, averaged over 3 ticks).
+LEVEL_SD_M = 0.25
 
 
-def forget_state(st, rng: np.random.Generator, forget, tau_slow_s: float, tau_smooth_s: float):
+def forget_state(st, rng: np.random.Generator, forget, params):
     """Redraw the parts ``forget`` of a fork's PerceptionState ``st`` (arrays of k copies) in
-    place. ``drift``: the OU process under the 4 s low-pass, given its low-passed value (the
-    error the estimator shows, up to its fast noise): Gaussian with mean the low-passed value
-    and variance tau_smooth / (tau_slow + tau_smooth), which is the stationary law of an OU
-    process of unit variance seen through a first-order low-pass; its low-passed value then
-    keeps its level and loses its rate. ``lock``: a lock's target and ramp, given that a
-    lock is on and its current offset (target on the offset's side, |target| uniform on
-    [max(5.5, |offset|), 9] m, ramp uniform on [0.1, 0.35] m/s: the model's priors, with the
-    same bounds). ``fast``: the 0.4 s OU noise, from its stationary law."""
+    place; ``params``: the world's sim.perception.PerceptionParams. ``drift``: the OU process
+    under the low-pass, given its low-passed value (the error the estimator shows, up to its
+    fast noise): Gaussian with mean the low-passed value and variance tau_smooth / (tau_slow +
+    tau_smooth), which is the stationary law of an OU process of unit variance seen through a
+    first-order low-pass; its low-passed value then keeps its level and loses its rate.
+    ``lock``: a lock's target and ramp, given that a lock is on and its current offset (target
+    on the offset's side, |target| uniform on [max(5.5, |offset|), 9] m, ramp uniform on
+    [0.1, 0.35] m/s: the model's priors, with the same bounds). ``fast``: the 0.4 s OU noise,
+    from its stationary law. ``level``: the slow error's level (both components, the drift
+    moved with it) shifted by Gaussian noise of ``LEVEL_SD_M`` m cte-equivalent: an observer
+    that knows the level only that well (a sensitivity, not a posterior)."""
+    tau_slow_s, tau_smooth_s = params.tau_slow_s, params.tau_smooth_s
     unknown = set(forget) - set(FORGETTABLE)
     if unknown:
         raise ValueError(f"cannot forget {sorted(unknown)}: expected some of {FORGETTABLE}")
@@ -106,6 +114,12 @@ def forget_state(st, rng: np.random.Generator, forget, tau_slow_s: float, tau_sm
         st.ou_slow[:] = st.slow_smooth + sd * rng.standard_normal(st.ou_slow.shape)
     if "fast" in forget:
         st.ou_fast[:] = rng.standard_normal(st.ou_fast.shape)
+    if "level" in forget:
+        # One unit of the low-passed OU is sd_cte * w_s metres of cte error (nominal_error).
+        w_s = (params.slow_fraction * (tau_slow_s + tau_smooth_s) / tau_slow_s) ** 0.5
+        shift = (LEVEL_SD_M / (params.sd_cte_m * w_s)) * rng.standard_normal(st.ou_slow.shape)
+        st.slow_smooth += shift
+        st.ou_slow += shift
     if "lock" in forget and st.locked.any():
         lo = np.maximum(5.5, np.abs(st.lock_offset_m))
         side = np.where(
@@ -134,11 +148,10 @@ def fork(world, k: int, seed: int, forget=()):
         setattr(dst, f.name, np.repeat(np.asarray(getattr(src, f.name))[:1], k, axis=0))
     w.perception._started = True
     if forget:
-        pp = world.perception.params
         rng = np.random.Generator(
             np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(1 << 20,)))
         )
-        forget_state(dst, rng, forget, pp.tau_slow_s, pp.tau_smooth_s)
+        forget_state(dst, rng, forget, world.perception.params)
     return w
 
 

@@ -138,9 +138,10 @@ def test_forgetting_the_drift_keeps_the_level_and_draws_the_ou_from_its_conditio
     """Rule: ``drift`` redraws the OU process under the low-pass from N(low-passed value,
     tau_smooth / (tau_slow + tau_smooth)) per component and leaves everything else. Tolerance:
     5 standard errors of k = 40,000 draws (mean: sd / sqrt(k); variance: var sqrt(2 / k))."""
-    k, tau_slow, tau_smooth = 40_000, 30.0, 4.0
+    k = 40_000
+    tau_slow, tau_smooth = PerceptionParams().tau_slow_s, PerceptionParams().tau_smooth_s
     st = _state(k, [3.0, -3.0], [0.7, -0.3])
-    forget_state(st, np.random.default_rng(1), ("drift",), tau_slow, tau_smooth)
+    forget_state(st, np.random.default_rng(1), ("drift",), PerceptionParams())
     var = tau_smooth / (tau_slow + tau_smooth)
     np.testing.assert_array_equal(st.slow_smooth, np.tile([0.7, -0.3], (k, 1)))
     d = st.ou_slow - st.slow_smooth
@@ -153,7 +154,7 @@ def test_forgetting_the_fast_noise_draws_it_from_its_stationary_law():
     """Rule: ``fast`` redraws the 0.4 s OU from N(0, 1); the slow state stays. 5 standard errors."""
     k = 40_000
     st = _state(k, [1.0, 1.0], [0.5, 0.5])
-    forget_state(st, np.random.default_rng(2), ("fast",), 30.0, 4.0)
+    forget_state(st, np.random.default_rng(2), ("fast",), PerceptionParams())
     assert np.all(np.abs(st.ou_fast.mean(0)) < 5 / np.sqrt(k))
     assert np.all(np.abs(st.ou_fast.var(0) - 1.0) < 5 * np.sqrt(2 / k))
     assert np.all(st.ou_slow == 1.0)
@@ -165,13 +166,13 @@ def test_forgetting_the_lock_keeps_its_offset_and_side_and_draws_target_and_ramp
     a world without a lock is left as it is."""
     k = 5_000
     st = _state(k, [0.0, 0.0], [0.0, 0.0], offset=-6.2, target=-8.0, locked=True)
-    forget_state(st, np.random.default_rng(3), ("lock",), 30.0, 4.0)
+    forget_state(st, np.random.default_rng(3), ("lock",), PerceptionParams())
     assert np.all(st.locked) and np.all(st.lock_offset_m == -6.2)
     assert np.all((st.lock_target_m <= -6.2) & (st.lock_target_m >= -9.0))
     assert np.all((st.lock_ramp_mps >= 0.1) & (st.lock_ramp_mps <= 0.35))
     assert st.lock_target_m.std() > 0.5 and st.lock_ramp_mps.std() > 0.05
     free = _state(k, [0.0, 0.0], [0.0, 0.0])
-    forget_state(free, np.random.default_rng(3), ("lock",), 30.0, 4.0)
+    forget_state(free, np.random.default_rng(3), ("lock",), PerceptionParams())
     assert np.all(free.lock_target_m == 0.0) and np.all(free.lock_ramp_mps == 0.2)
 
 
@@ -193,7 +194,27 @@ def test_a_fork_that_forgets_is_deterministic_in_its_seed_and_differs_only_where
 def test_unknown_parts_to_forget_are_refused(capsys):
     """Rule: a part the oracle cannot forget is an error, not ignored."""
     with pytest.raises(ValueError, match="cannot forget"):
-        forget_state(_state(2, [0, 0], [0, 0]), np.random.default_rng(0), ("pose",), 30.0, 4.0)
+        forget_state(
+            _state(2, [0, 0], [0, 0]), np.random.default_rng(0), ("pose",), PerceptionParams()
+        )
     with pytest.raises(SystemExit):
         main(["--forget", "drift,pose", "--scenarios", "1"])
-    assert "expected some of drift,lock,fast" in capsys.readouterr().err
+    assert "expected some of drift,lock,fast,level" in capsys.readouterr().err
+
+
+def test_forgetting_the_level_shifts_level_and_drift_together_by_the_stated_metres():
+    """Rule: ``level`` moves the low-passed OU and the OU under it by one shift per copy (the
+    drift stays), of LEVEL_SD_M m cte-equivalent: nominal_error's cte moves by sd
+    LEVEL_SD_M at degradation 1. 5 standard errors of the variance of k = 40,000 draws."""
+    from bench.oracle_bound import LEVEL_SD_M
+    from sim.perception import NoiseSource, PerceptionModel
+
+    k, pp = 40_000, PerceptionParams()
+    st = _state(k, [0.9, 0.2], [0.5, -0.1])
+    forget_state(st, np.random.default_rng(4), ("level",), pp)
+    np.testing.assert_allclose(st.ou_slow - st.slow_smooth, np.tile([0.4, 0.3], (k, 1)), atol=1e-12)
+    m = PerceptionModel(pp, np.zeros(k, int), np.zeros(k, int), NoiseSource(0, np.arange(2)))
+    m.state = st
+    st.ou_fast[:] = 0.0
+    e_cte, _ = m.nominal_error()
+    assert abs(e_cte.std() - LEVEL_SD_M) < 5 * LEVEL_SD_M * np.sqrt(0.5 / k)
