@@ -91,6 +91,26 @@ FORGETTABLE = ("drift", "lock", "fast", "level")
 LEVEL_SD_M = 0.25
 
 
+def forget_parts(forget) -> dict[str, float | None]:
+    """``("drift", "level:0.5")`` -> ``{"drift": None, "level": 0.5}``; ValueError for a part
+    not in FORGETTABLE, a value on another part than ``level``, or a bad or negative value."""
+    parts: dict[str, float | None] = {}
+    for item in forget:
+        name, _, value = item.partition(":")
+        if name not in FORGETTABLE:
+            raise ValueError(f"cannot forget {name!r}: expected some of {FORGETTABLE}")
+        if value and name != "level":
+            raise ValueError(f"{item!r}: only level takes a value (level:M, metres)")
+        try:
+            v = float(value) if value else None
+        except ValueError:
+            raise ValueError(f"{item!r}: expected level:M with M in metres") from None
+        if v is not None and not v >= 0.0:
+            raise ValueError(f"{item!r}: the level's standard deviation must be >= 0 m")
+        parts[name] = v
+    return parts
+
+
 def forget_state(st, rng: np.random.Generator, forget, params):
     """Redraw the parts ``forget`` of a fork's PerceptionState ``st`` (arrays of k copies) in
     place; ``params``: the world's sim.perception.PerceptionParams. ``drift``: the OU process
@@ -101,13 +121,12 @@ def forget_state(st, rng: np.random.Generator, forget, params):
     ``lock``: a lock's target and ramp, given that a lock is on and its current offset (target
     on the offset's side, |target| uniform on [max(5.5, |offset|), 9] m, ramp uniform on
     [0.1, 0.35] m/s: the model's priors, with the same bounds). ``fast``: the 0.4 s OU noise,
-    from its stationary law. ``level``: the slow error's level (both components, the drift
-    moved with it) shifted by Gaussian noise of ``LEVEL_SD_M`` m cte-equivalent: an observer
-    that knows the level only that well (a sensitivity, not a posterior)."""
+    from its stationary law. ``level`` (or ``level:M``): the slow error's level (both
+    components, the drift moved with it) shifted by Gaussian noise of ``LEVEL_SD_M`` (or M) m
+    cte-equivalent: an observer that knows the level only that well (a sensitivity, not a
+    posterior)."""
     tau_slow_s, tau_smooth_s = params.tau_slow_s, params.tau_smooth_s
-    unknown = set(forget) - set(FORGETTABLE)
-    if unknown:
-        raise ValueError(f"cannot forget {sorted(unknown)}: expected some of {FORGETTABLE}")
+    forget = forget_parts(forget)
     k = st.ou_slow.shape[0]
     if "drift" in forget:
         sd = (tau_smooth_s / (tau_slow_s + tau_smooth_s)) ** 0.5
@@ -117,7 +136,8 @@ def forget_state(st, rng: np.random.Generator, forget, params):
     if "level" in forget:
         # One unit of the low-passed OU is sd_cte * w_s metres of cte error (nominal_error).
         w_s = (params.slow_fraction * (tau_slow_s + tau_smooth_s) / tau_slow_s) ** 0.5
-        shift = (LEVEL_SD_M / (params.sd_cte_m * w_s)) * rng.standard_normal(st.ou_slow.shape)
+        sd_m = LEVEL_SD_M if forget["level"] is None else forget["level"]
+        shift = (sd_m / (params.sd_cte_m * w_s)) * rng.standard_normal(st.ou_slow.shape)
         st.slow_smooth += shift
         st.ou_slow += shift
     if "lock" in forget and st.locked.any():
@@ -399,12 +419,15 @@ def main(argv=None) -> int:
         "--forget",
         default="",
         metavar="PART,...",
-        help=f"a restricted oracle: hidden state it does not know, of {','.join(FORGETTABLE)}",
+        help="a restricted oracle: hidden state it does not know, of "
+        f"{','.join(FORGETTABLE)} (level:M: known to M m, default {LEVEL_SD_M})",
     )
     args = p.parse_args(argv)
     forget = tuple(x for x in args.forget.split(",") if x)
-    if set(forget) - set(FORGETTABLE):
-        p.error(f"--forget {args.forget!r}: expected some of {','.join(FORGETTABLE)}")
+    try:
+        forget_parts(forget)
+    except ValueError as e:
+        p.error(f"--forget {args.forget!r}: {e}")
     try:
         thresholds = tuple(float(x) for x in args.thresholds.split(","))
     except ValueError:

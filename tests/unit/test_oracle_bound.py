@@ -9,6 +9,7 @@ from bench.oracle_bound import (
     OracleRun,
     action_onsets,
     first_action_s,
+    forget_parts,
     forget_state,
     fork,
     frontier,
@@ -197,9 +198,13 @@ def test_unknown_parts_to_forget_are_refused(capsys):
         forget_state(
             _state(2, [0, 0], [0, 0]), np.random.default_rng(0), ("pose",), PerceptionParams()
         )
+    for bad in ("drift:1", "level:x", "level:-0.1"):
+        with pytest.raises(ValueError):
+            forget_parts((bad,))
+    assert forget_parts(("drift", "level:0.5")) == {"drift": None, "level": 0.5}
     with pytest.raises(SystemExit):
         main(["--forget", "drift,pose", "--scenarios", "1"])
-    assert "expected some of drift,lock,fast,level" in capsys.readouterr().err
+    assert "cannot forget 'pose'" in capsys.readouterr().err
 
 
 def test_forgetting_the_level_shifts_level_and_drift_together_by_the_stated_metres():
@@ -212,6 +217,9 @@ def test_forgetting_the_level_shifts_level_and_drift_together_by_the_stated_metr
     k, pp = 40_000, PerceptionParams()
     st = _state(k, [0.9, 0.2], [0.5, -0.1])
     forget_state(st, np.random.default_rng(4), ("level",), pp)
+    wide = _state(k, [0.9, 0.2], [0.5, -0.1])
+    forget_state(wide, np.random.default_rng(4), ("level:0.5",), pp)
+    np.testing.assert_allclose(wide.slow_smooth - [0.5, -0.1], 2 * (st.slow_smooth - [0.5, -0.1]))
     np.testing.assert_allclose(st.ou_slow - st.slow_smooth, np.tile([0.4, 0.3], (k, 1)), atol=1e-12)
     m = PerceptionModel(pp, np.zeros(k, int), np.zeros(k, int), NoiseSource(0, np.arange(2)))
     m.state = st
