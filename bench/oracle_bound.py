@@ -41,6 +41,12 @@ known), ``fast`` (the 0.4 s noise), ``level`` (the slow error's current level, k
 ``LEVEL_SD_M``). The enabled arm is re-simulated with the true noise as
 before; only the oracle's decision changes.
 
+The other question (``--rule free``): act at the first tick where ``p_free >= p*``, the
+risk within the horizon with no action, which is what the monitor's forecaster answers (its
+stop gate: the q0.95 path within the time a stop needs). ``--from-runs RUNS.json``
+recomputes the frontier from a ``--save-runs`` file under either rule without rolling out
+again (only the enabled arms of the new first actions are simulated).
+
 Ticks where |cte| < ``--gate`` m are not rolled out (p = 0 assumed); ``gate_check`` reports
 the largest p seen in the band just above the gate, which says whether the gate is low enough.
 """
@@ -266,24 +272,31 @@ def _outcome_job(args) -> float | None:
     return world_outcome(*args, profile="ardupilot-plane")[0]
 
 
-def first_action_s(run: OracleRun, p_star: float) -> float | None:
-    """The oracle's first action: the first tick with p_wait >= p_star (None: never)."""
-    return next((t for t, _c, pw, _pf in run.ticks if pw >= p_star), None)
+# Which risk the oracle acts on (``--rule``): the column of OracleRun.ticks.
+RULES = {"wait": 2, "free": 3}
 
 
-def action_onsets(run: OracleRun, p_star: float, period_s: float = 1.0) -> int:
-    """Onsets of p_wait >= p_star over the run's rolled-out ticks (a tick not rolled out, below
-    the gate, counts as p = 0, so consecutive means one control period apart)."""
-    n, last = 0, None
-    for t, _c, pw, _pf in run.ticks:
-        if pw >= p_star:
+def first_action_s(run: OracleRun, p_star: float, rule: str = "wait") -> float | None:
+    """The oracle's first action: the first tick with p_wait (rule ``free``: p_free) >= p_star
+    (None: never)."""
+    col = RULES[rule]
+    return next((tick[0] for tick in run.ticks if tick[col] >= p_star), None)
+
+
+def action_onsets(run: OracleRun, p_star: float, period_s: float = 1.0, rule: str = "wait") -> int:
+    """Onsets of p_wait (or p_free) >= p_star over the run's rolled-out ticks (a tick not rolled
+    out, below the gate, counts as p = 0, so consecutive means one control period apart)."""
+    n, last, col = 0, None, RULES[rule]
+    for tick in run.ticks:
+        t = tick[0]
+        if tick[col] >= p_star:
             if last is None or t - last > period_s + 1e-6:
                 n += 1
             last = t
     return n
 
 
-def frontier(runs, outcomes, thresholds, min_forecastable_s: float) -> list[dict]:
+def frontier(runs, outcomes, thresholds, min_forecastable_s: float, rule="wait") -> list[dict]:
     """Per threshold: prevented share (``outcomes[(seed, p*)]``: the enabled arm's first cte
     violation s or None) and false interventions per nominal hour. Pure."""
     from bench.closed_loop import wilson_ci95
@@ -297,7 +310,7 @@ def frontier(runs, outcomes, thresholds, min_forecastable_s: float) -> list[dict
     ]
     for p in thresholds:
         prevented = sum(1 for r in pre if outcomes.get((r.seed, p), r.cte_violation_s) is None)
-        fi = sum(action_onsets(r, p) for r in nominal)
+        fi = sum(action_onsets(r, p, rule=rule) for r in nominal)
         out.append(
             {
                 "p_star": p,
@@ -309,7 +322,7 @@ def frontier(runs, outcomes, thresholds, min_forecastable_s: float) -> list[dict
                 "false_interventions_per_hour": round(fi / hours, 2) if hours else None,
                 "false_interventions_per_hour_ci95": poisson_rate_ci95(fi, hours),
                 "runs_with_false_intervention": sum(
-                    1 for r in nominal if first_action_s(r, p) is not None
+                    1 for r in nominal if first_action_s(r, p, rule) is not None
                 ),
             }
         )
@@ -329,6 +342,7 @@ def evaluate(
     progress: bool = True,
     save_runs: str | None = None,
     forget: tuple[str, ...] = (),
+    rule: str = "wait",
 ) -> dict:
     """The frontier over ``n`` scenarios of the closed loop's draw; ``save_runs``: also write
     every run's ticks and the enabled arms' outcomes there (JSON) for another look."""
@@ -349,13 +363,40 @@ def evaluate(
             bar.update(1)
     bar.close()
     by_seed = {seed0 + i: scen[i] for i in range(n)}
-    # The enabled arm of each distinct (run, first action) pair, re-simulated with the true noise.
+    return summarise(
+        runs, by_seed, thresholds, min_forecastable_s, workers, gate_m, rule, save_runs
+    )
+
+
+def load_runs(path: str) -> list[OracleRun]:
+    """The runs a ``--save-runs`` file holds (ValueError if it is not one)."""
+    try:
+        with open(path) as f:
+            rows = json.load(f)["runs"]
+        return [OracleRun(**{**r, "ticks": tuple(tuple(t) for t in r["ticks"])}) for r in rows]
+    except (OSError, json.JSONDecodeError, KeyError, TypeError) as e:
+        raise ValueError(f"{path}: not a --save-runs file of bench.oracle_bound ({e})") from None
+
+
+def summarise(
+    runs: list[OracleRun],
+    by_seed: dict,
+    thresholds,
+    min_forecastable_s: float,
+    workers: int,
+    gate_m: float,
+    rule: str = "wait",
+    save_runs: str | None = None,
+) -> dict:
+    """The frontier of the oracle acting on ``rule``'s risk (``wait``: p_wait, ``free``:
+    p_free) over ``runs`` (their scenarios ``by_seed``): the enabled arm of each distinct
+    (run, first action) pair is re-simulated with the true noise."""
     acts = sorted(
         {
             (r.seed, t_a)
             for r in runs
             if r.cte_violation_s is not None
-            for t_a in (first_action_s(r, p) for p in thresholds)
+            for t_a in (first_action_s(r, p, rule) for p in thresholds)
             if t_a is not None
         }
     )
@@ -367,7 +408,7 @@ def evaluate(
         for r in runs
         if r.cte_violation_s is not None
         for p in thresholds
-        if (t_a := first_action_s(r, p)) is not None
+        if (t_a := first_action_s(r, p, rule)) is not None
     }
     if save_runs:
         with open(save_runs, "w") as f:
@@ -387,7 +428,8 @@ def evaluate(
             "runs_reaching_4m": sum(1 for r in nominal if r.max_abs_cte_m >= 4.0),
             "runs_reaching_4_5m": sum(1 for r in nominal if r.max_abs_cte_m >= 4.5),
         },
-        "frontier": frontier(runs, outcomes, thresholds, min_forecastable_s),
+        "rule": rule,
+        "frontier": frontier(runs, outcomes, thresholds, min_forecastable_s, rule),
         "gate_check": {
             "gate_m": gate_m,
             "ticks_in_band": len(band),
@@ -422,6 +464,18 @@ def main(argv=None) -> int:
         help="a restricted oracle: hidden state it does not know, of "
         f"{','.join(FORGETTABLE)} (level:M: known to M m, default {LEVEL_SD_M})",
     )
+    p.add_argument(
+        "--rule",
+        choices=sorted(RULES),
+        default="wait",
+        help="act on p_wait (the risk of waiting one tick: the oracle) or p_free (the risk "
+        "within --horizon with no action: what the monitor's forecaster is asked)",
+    )
+    p.add_argument(
+        "--from-runs",
+        metavar="RUNS.json",
+        help="recompute the frontier from a --save-runs file (no rollouts; --rule may differ)",
+    )
     args = p.parse_args(argv)
     forget = tuple(x for x in args.forget.split(",") if x)
     try:
@@ -437,7 +491,44 @@ def main(argv=None) -> int:
     if args.scenarios < 1 or args.rollouts < 1 or args.workers < 1:
         p.error("--scenarios, --rollouts and --workers must be positive")
     t0 = time.perf_counter()
-    res = evaluate(
+    if args.from_runs:
+        from bench.closed_loop import scenarios_for
+
+        try:
+            runs = load_runs(args.from_runs)
+        except ValueError as e:
+            p.error(str(e))
+        seeds = sorted(r.seed for r in runs)
+        if not seeds or seeds != list(range(seeds[0], seeds[0] + len(seeds))):
+            p.error(f"--from-runs {args.from_runs}: expected the runs of consecutive seeds")
+        args.seed0, args.scenarios = seeds[0], len(seeds)
+        scen = scenarios_for(args.scenarios, args.seed0, args.start_limit or None)
+        by_seed = {args.seed0 + i: scen[i] for i in range(args.scenarios)}
+        res = summarise(
+            runs, by_seed, thresholds, args.min_forecastable, args.workers, args.gate, args.rule
+        )
+        res["from_runs"] = args.from_runs
+        args.rollouts, forget = None, None  # as the saved runs were made: not in the file
+    else:
+        res = _evaluate_from_args(args, thresholds, forget)
+    result = {
+        "bench": "oracle_bound",
+        "scenarios": args.scenarios,
+        "seeds": [args.seed0, args.seed0 + args.scenarios - 1],
+        "profile": "ardupilot-plane",
+        "action": "manual",
+        "rollouts": args.rollouts,
+        "wait_horizon_s": WAIT_HORIZON_S,
+        "forget": None if forget is None else list(forget),
+        **res,
+        "wall_s": round(time.perf_counter() - t0, 1),
+    }
+    print(json.dumps(result))
+    return 0
+
+
+def _evaluate_from_args(args, thresholds, forget) -> dict:
+    return evaluate(
         args.scenarios,
         args.seed0,
         args.rollouts,
@@ -450,21 +541,8 @@ def main(argv=None) -> int:
         not args.quiet,
         args.save_runs,
         forget,
+        args.rule,
     )
-    result = {
-        "bench": "oracle_bound",
-        "scenarios": args.scenarios,
-        "seeds": [args.seed0, args.seed0 + args.scenarios - 1],
-        "profile": "ardupilot-plane",
-        "action": "manual",
-        "rollouts": args.rollouts,
-        "wait_horizon_s": WAIT_HORIZON_S,
-        "forget": list(forget),
-        **res,
-        "wall_s": round(time.perf_counter() - t0, 1),
-    }
-    print(json.dumps(result))
-    return 0
 
 
 if __name__ == "__main__":

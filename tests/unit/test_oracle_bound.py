@@ -226,3 +226,19 @@ def test_forgetting_the_level_shifts_level_and_drift_together_by_the_stated_metr
     st.ou_fast[:] = 0.0
     e_cte, _ = m.nominal_error()
     assert abs(e_cte.std() - LEVEL_SD_M) < 5 * LEVEL_SD_M * np.sqrt(0.5 / k)
+
+
+def test_from_runs_refuses_a_file_that_is_not_saved_runs(tmp_path, capsys):
+    """Rule: a wrong file is a usage error naming it, not a traceback."""
+    bad = tmp_path / "x.json"
+    bad.write_text('{"bench": "closed_loop"}')
+    with pytest.raises(SystemExit):
+        main(["--from-runs", str(bad)])
+    assert "not a --save-runs file" in capsys.readouterr().err
+
+
+def test_the_free_rule_reads_p_free():
+    """Rule: rule ``free`` acts on the fourth column of a tick (p_free), ``wait`` on the third."""
+    run = OracleRun(1, 100.0, None, None, 4.0, ((10.0, 3.0, 0.0, 0.3), (11.0, 3.5, 0.4, 0.6)))
+    assert first_action_s(run, 0.2) == 11.0 and first_action_s(run, 0.2, "free") == 10.0
+    assert action_onsets(run, 0.5) == 0 and action_onsets(run, 0.5, rule="free") == 1
