@@ -174,6 +174,7 @@ def fork(world, k: int, seed: int, forget=()):
         setattr(dst, f.name, np.repeat(np.asarray(getattr(src, f.name))[:1], k, axis=0))
     w.perception._started = True
     if forget:
+        # Its own stream: spawn key 2**20 is no vehicle's (the forks' vehicles are 0..k-1).
         rng = np.random.Generator(
             np.random.PCG64(np.random.SeedSequence(seed, spawn_key=(1 << 20,)))
         )
@@ -510,7 +511,21 @@ def main(argv=None) -> int:
         res["from_runs"] = args.from_runs
         args.rollouts, forget = None, None  # as the saved runs were made: not in the file
     else:
-        res = _evaluate_from_args(args, thresholds, forget)
+        res = evaluate(
+            args.scenarios,
+            args.seed0,
+            args.rollouts,
+            args.gate,
+            args.horizon,
+            args.min_forecastable,
+            thresholds,
+            args.workers,
+            args.start_limit,
+            not args.quiet,
+            args.save_runs,
+            forget,
+            args.rule,
+        )
     result = {
         "bench": "oracle_bound",
         "scenarios": args.scenarios,
@@ -525,24 +540,6 @@ def main(argv=None) -> int:
     }
     print(json.dumps(result))
     return 0
-
-
-def _evaluate_from_args(args, thresholds, forget) -> dict:
-    return evaluate(
-        args.scenarios,
-        args.seed0,
-        args.rollouts,
-        args.gate,
-        args.horizon,
-        args.min_forecastable,
-        thresholds,
-        args.workers,
-        args.start_limit,
-        not args.quiet,
-        args.save_runs,
-        forget,
-        args.rule,
-    )
 
 
 if __name__ == "__main__":
