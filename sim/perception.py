@@ -242,12 +242,14 @@ class PerceptionModel:
             st.burst_count += b_on
         st.burst_rad[:] = np.where(b_off, 0.0, st.burst_rad)
 
-    def nominal_error(self) -> tuple[np.ndarray, np.ndarray]:
-        """Current nominal errors (cte m, he rad) without failures; shape (N,) each."""
+    def nominal_error(self, fast: bool = True) -> tuple[np.ndarray, np.ndarray]:
+        """Current nominal errors (cte m, he rad) without failures; shape (N,) each. With
+        ``fast`` False the slow part alone (bias included): what persists beyond a second,
+        which an observer of the estimator's outputs can only estimate (bench/gate_frontier.py)."""
         p = self.params
         # A low-passed OU (tau1, then tau2) has variance tau1 / (tau1 + tau2): renormalise.
         w_s = math.sqrt(p.slow_fraction * (p.tau_slow_s + p.tau_smooth_s) / p.tau_slow_s)
-        w_f = math.sqrt(1.0 - p.slow_fraction)
+        w_f = math.sqrt(1.0 - p.slow_fraction) if fast else 0.0
         z = w_s * self.state.slow_smooth + w_f * self.state.ou_fast  # unit variance, independent
         e = (z @ self._chol.T) * self._sd + self._bias
         return self.s_cte * e[:, 0], self.s_he * e[:, 1]
