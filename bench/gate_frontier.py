@@ -370,15 +370,15 @@ def main(argv=None) -> int:
     if any(c < 1 or MAX_CADENCE_HZ % c for c in cadences):
         p.error(f"--cadences: each must divide {MAX_CADENCE_HZ}")
     t0 = args.min_forecastable
+    forecaster = load_default("cte")
+    if any(q not in forecaster.spec.quantiles for q in [*levels, args.adapt_quantile]):
+        p.error(f"--quantiles: the model's levels are {forecaster.spec.quantiles}")
     scen = scenarios_for(args.scenarios, args.seed, args.start_limit or None)
     free = run_all(scen, args.seed, record=True, parts=True, workers=args.workers)
     hours = sum(len(s) / MAX_CADENCE_HZ for s, fc, fh in free if math.isnan(fc) and math.isnan(fh))
     hours /= 3600.0
     say(f"free runs: {len(free)}, nominal {hours:.2f} h")
     rows = []
-    forecaster = load_default("cte")
-    if any(q not in forecaster.spec.quantiles for q in [*levels, args.adapt_quantile]):
-        p.error(f"--quantiles: the model's levels are {forecaster.spec.quantiles}")
     stop = measured_model("ardupilot-plane", "manual")
     variants = [(None, cadences)] + [((args.adapt_quantile, *a), [1]) for a in adapts]
     if "forecaster" not in gates:

@@ -160,3 +160,37 @@ def test_adaptation_that_only_measures_leaves_the_gate_unchanged(draw):
         np.testing.assert_allclose(b1[0.95][i1], b0[0.95][i0], rtol=1e-5)
         compared += int(np.isfinite(b0[0.95][i0]).sum())
     assert compared > 0
+
+
+def test_the_bench_runs_end_to_end_and_prints_its_json(capsys):
+    """Rule (benchmarks print JSON): the CLI scores each requested gate once, with the
+    closed-loop bench's fields, on a small draw."""
+    import json
+
+    rc = gf.main(
+        ["--scenarios", "30", "--seed", "20001", "--gates", "forecaster", "--margins", "1,0"]
+        + ["--cadences", "1", "--quantiles", "0.95", "--adapt", "0.1:1.5", "--workers", "1"]
+        + ["--quiet"]
+    )
+    assert rc == 0
+    out = json.loads(capsys.readouterr().out)
+    assert out["bench"] == "gate_frontier" and out["nominal_hours"] > 0
+    assert [(r["margin_s"], r["adapt"] is None) for r in out["rows"]] == [
+        (1.0, True),
+        (0.0, True),
+        (1.0, False),
+        (0.0, False),
+    ]
+    for r in out["rows"]:
+        assert 0 <= r["prevented"] <= r["violations_preventable"]
+        assert r["false_interventions"] == len(r["fi_max_abs_cte_m"])
+    # a smaller margin fires at a subset of the ticks: never more false interventions
+    one, zero = out["rows"][0], out["rows"][1]
+    assert zero["false_interventions"] <= one["false_interventions"]
+
+
+def test_the_bench_refuses_a_level_the_model_does_not_have(capsys):
+    """Rule: bad arguments are refused with a message, not silently replaced."""
+    with pytest.raises(SystemExit):
+        gf.main(["--scenarios", "2", "--quantiles", "0.9", "--gates", "forecaster", "--quiet"])
+    assert "model's levels" in capsys.readouterr().err
