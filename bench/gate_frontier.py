@@ -280,6 +280,58 @@ def feature_table(free, t0_s: float, horizon_s: float, knows: str, band: float =
     return np.asarray(X), np.asarray(y), who
 
 
+# -- warnings: the cte policy itself, replayed -------------------------------------------------
+def warning_timelines(free, scenarios, forecaster, policies, needed_s: float, t0_s: float):
+    """Per policy variant, the alarm_events Timelines of every run: ``policies`` is a list of
+    (PolicyConfig, (q, step, bound) or None) for the cte requirement; each run is replayed
+    through ``companion.policy.RequirementPolicy`` at 1 Hz from ``t0_s`` to its end (the
+    warnings-only arm: warnings never act on the world), with the core's adaptation of the
+    decision quantile when given. Warned: a cycle in WARNING or CRITICAL."""
+    from companion.adaptation import QuantileTracker
+    from companion.decisions import Forecast, Metric, PolicyState, Requirement
+    from companion.policy import RequirementPolicy
+    from models.alarm_events import Timeline, intervals
+
+    spec = forecaster.spec
+    stride = round(spec.dt_s * MAX_CADENCE_HZ)
+    req, dt, h = Requirement.CTE, spec.dt_s, spec.horizon
+    warned_states = (PolicyState.WARNING, PolicyState.CRITICAL)
+    out = [[] for _ in policies]
+    for samples, sc in zip((f[0] for f in free), scenarios, strict=True):
+        t_all = np.arange(len(samples)) / MAX_CADENCE_HZ
+        violations = {
+            "cte": intervals(t_all, np.abs(samples[:, 0]) >= 5.0),
+            "he": intervals(t_all, np.abs(samples[:, 1]) >= 5.0),
+        }
+        ticks = np.arange(int(math.ceil(t0_s * MAX_CADENCE_HZ)), len(samples), stride)
+        qs = np.asarray(forecaster.predict_batch(windows_at(samples, sc, spec, ticks, stride)))
+        y = np.abs(samples[ticks, 0]) - 5.0
+        for v, (cfg, adapt) in enumerate(policies):
+            policy = RequirementPolicy(req, cfg, act=True)
+            jq = spec.quantiles.index(cfg.quantile)
+            tracker = None if adapt is None else QuantileTracker(h, dt, *adapt)
+            warned = []
+            for r, tick in enumerate(ticks):
+                t_ns = int(round(tick / MAX_CADENCE_HZ * 1e9))
+                tail = qs[r, :, jq]
+                if tracker is not None:
+                    tracker.observe(t_ns, float(y[r]))
+                    tail = tracker.adapt(tail)
+                    tracker.issued(t_ns, tail)
+                hit = np.flatnonzero(tail >= 0.0)
+                f = Forecast(
+                    req, t_ns, dt, spec.quantiles, qs[r], cfg.quantile, tail, float(tail.max()),
+                    bool(hit.size), None if not hit.size else float((hit[0] + 1) * dt), 0,
+                )  # fmt: skip
+                cte, est = float(samples[tick, 0]), float(samples[tick, 2])
+                m = Metric(req, cte, est, 5.0, float(y[r]))
+                decision, _, _ = policy.step(t_ns, f, m, None, needed_s)
+                warned.append(decision.state in warned_states)
+            warn = {"cte": intervals(ticks / MAX_CADENCE_HZ, warned, t_all[-1])}
+            out[v].append(Timeline(float(t_all[-1]), warn, violations))
+    return out
+
+
 # -- scoring ----------------------------------------------------------------------------------
 def score(free, acted, fire: dict[int, float], t0_s: float, hours: float) -> dict:
     """The closed-loop bench's numbers for one gate: ``fire`` {scenario: decision time s}."""
@@ -352,9 +404,18 @@ def main(argv=None) -> int:
     )
     p.add_argument("--adapt-quantile", type=float, default=0.975, help="the tracked level")
     p.add_argument("--gates", default="forecaster,classifier", help="which families to score")
+    p.add_argument(
+        "--warnings",
+        default="",
+        metavar="Q:DEBOUNCE:STEP,...",
+        help="also replay the shipped cte policy with these decision quantiles, debounces and "
+        "adaptation steps (bound 1.5 m; STEP 0: none) and count its warnings, e.g. 0.975:2:0.1",
+    )
     p.add_argument("--workers", type=int, default=2)
     p.add_argument("--quiet", action="store_true")
     args = p.parse_args(argv)
+    from companion.config import default_config
+    from companion.decisions import Requirement
     from companion.stopping import measured_model
     from models.artifact import load_default
 
@@ -373,10 +434,23 @@ def main(argv=None) -> int:
     forecaster = load_default("cte")
     if any(q not in forecaster.spec.quantiles for q in [*levels, args.adapt_quantile]):
         p.error(f"--quantiles: the model's levels are {forecaster.spec.quantiles}")
+    base = default_config().policy_for(Requirement.CTE)
+    warning_variants = []
+    for v in filter(None, args.warnings.split(",")):
+        try:
+            q, deb, step = (float(x) for x in v.split(":"))
+        except ValueError:
+            p.error(f"--warnings {v!r}: expected QUANTILE:DEBOUNCE:STEP, e.g. 0.975:2:0.1")
+        if q not in forecaster.spec.quantiles:
+            p.error(f"--warnings: the model's levels are {forecaster.spec.quantiles}")
+        cfg = dataclasses.replace(base, quantile=q, debounce_cycles=int(deb))
+        warning_variants.append((cfg, (q, step, 1.5) if step > 0 else None))
     scen = scenarios_for(args.scenarios, args.seed, args.start_limit or None)
     free = run_all(scen, args.seed, record=True, parts=True, workers=args.workers)
     hours = sum(len(s) / MAX_CADENCE_HZ for s, fc, fh in free if math.isnan(fc) and math.isnan(fh))
     hours /= 3600.0
+    if hours <= 0.0:
+        p.error(f"--scenarios {args.scenarios}: no nominal run in the draw, nothing to score")
     say(f"free runs: {len(free)}, nominal {hours:.2f} h")
     rows = []
     stop = measured_model("ardupilot-plane", "manual")
@@ -447,6 +521,18 @@ def main(argv=None) -> int:
                         }
                     )
                 )
+    warning_rows = []
+    if warning_variants:
+        from models.alarm_events import alarm_event_metrics
+
+        needed = stop.needed_s(5.0, 1.0) + default_config().stopping.margin_s
+        tls = warning_timelines(free, scen, forecaster, warning_variants, needed, t0)
+        for (cfg, adapt), tl in zip(warning_variants, tls, strict=True):
+            ev = alarm_event_metrics(tl, {"cte": forecaster.spec.horizon * forecaster.spec.dt_s})
+            row = {"quantile": cfg.quantile, "debounce_cycles": cfg.debounce_cycles}
+            row["adapt_step"] = 0.0 if adapt is None else adapt[1]
+            warning_rows.append(row | {"cte": ev["cte"].to_json()})
+            say(json.dumps(warning_rows[-1]))
     result = {
         "bench": "gate_frontier",
         "scenarios": args.scenarios,
@@ -460,6 +546,7 @@ def main(argv=None) -> int:
         "stop_model": dataclasses.asdict(stop) | {"kind": stop.kind.value},
         "nominal_hours": round(hours, 3),
         "rows": rows,
+        "warnings": warning_rows,
         "wall_s": round(time.time() - t_start, 1),
     }
     print(json.dumps(result))

@@ -194,3 +194,30 @@ def test_the_bench_refuses_a_level_the_model_does_not_have(capsys):
     with pytest.raises(SystemExit):
         gf.main(["--scenarios", "2", "--quantiles", "0.9", "--gates", "forecaster", "--quiet"])
     assert "model's levels" in capsys.readouterr().err
+    for bad in ("0.99:2:0.1", "0.975:2"):
+        with pytest.raises(SystemExit):
+            gf.main(["--scenarios", "2", "--warnings", bad, "--gates", "forecaster", "--quiet"])
+        assert "--warnings" in capsys.readouterr().err
+
+
+def test_warning_replay_with_a_measuring_tracker_is_the_unadapted_policy(draw):
+    """Rule (companion/adaptation.py): adaptation with step 0 moves no offset, so the policy's
+    warnings are those without adaptation; every warning lies inside its run and begins no
+    earlier than the first forecastable cycle."""
+    import dataclasses
+
+    from companion.config import default_config
+    from companion.decisions import Requirement
+    from models.artifact import load_default
+
+    scen, free = draw
+    base = default_config().policy_for(Requirement.CTE)
+    cfg = dataclasses.replace(base, debounce_cycles=2)
+    plain, measured = gf.warning_timelines(
+        free, scen, load_default("cte"), [(cfg, None), (cfg, (cfg.quantile, 0.0, 1.5))], 4.75, 10.0
+    )
+    assert [tl.warnings for tl in plain] == [tl.warnings for tl in measured]
+    assert sum(len(tl.warnings["cte"]) for tl in plain) > 0
+    for tl in plain:
+        for start, end in tl.warnings["cte"]:
+            assert 10.0 <= start < end <= tl.duration_s
