@@ -187,13 +187,29 @@ def decision_ticks(samples, first_s: float, t0_s: float) -> np.ndarray:
     return np.arange(int(math.ceil(t0_s * per_s)), max(end, 0))
 
 
+def adaptation_offsets(ticks, y, tails, spec, adapt) -> np.ndarray:
+    """(n, h) offsets the core's online adaptation (companion/adaptation.py QuantileTracker,
+    fresh per run as in the closed-loop bench) adds at each decision sample ``ticks`` of one
+    run: it observes the realised metric ``y`` there, then issues the adapted ``tails`` (n, h)
+    of the tracked level, as the core does each cycle. ``adapt``: (q, step, bound)."""
+    from companion.adaptation import QuantileTracker
+
+    tracker = QuantileTracker(spec.horizon, spec.dt_s, *adapt)
+    off = np.zeros((len(ticks), spec.horizon))
+    for r, tick in enumerate(ticks):
+        t_ns = int(round(tick / MAX_CADENCE_HZ * 1e9))
+        tracker.observe(t_ns, float(y[r]))
+        off[r] = tracker.offsets
+        tracker.issued(t_ns, tracker.adapt(tails[r]))
+    return off
+
+
 def forecaster_breach(free, scenarios, forecaster, levels, t0_s: float, adapt=None):
     """Per scenario, (decision sample indices, {level: breach time s at each}) (inf: no
     breach). ``adapt`` (q, step, bound): the core's online adaptation (companion/adaptation.py
     QuantileTracker, fresh per run as in the closed-loop bench) tracks level q at 1 Hz, and its
     offsets are added to every level's path, as the policy adds them to the intervention
     quantile's (companion/policy.py ``_adaptation_offsets``); then only the 1 Hz ticks."""
-    from companion.adaptation import QuantileTracker
     from companion.stopping import breach_time_s
 
     spec = forecaster.spec
@@ -212,14 +228,8 @@ def forecaster_breach(free, scenarios, forecaster, levels, t0_s: float, adapt=No
         qs = np.asarray(forecaster.predict_batch(windows_at(samples, sc, spec, ticks, stride)))
         off = np.zeros((len(ticks), spec.horizon))
         if adapt is not None:
-            q_t, step, bound = adapt
-            tracker = QuantileTracker(spec.horizon, spec.dt_s, q_t, step, bound)
-            jt = spec.quantiles.index(q_t)
-            for r, tick in enumerate(ticks):
-                t_ns = int(round(tick / MAX_CADENCE_HZ * 1e9))
-                tracker.observe(t_ns, float(y[r]))
-                off[r] = tracker.offsets
-                tracker.issued(t_ns, tracker.adapt(qs[r, :, jt]))
+            tails = qs[:, :, spec.quantiles.index(adapt[0])]
+            off = adaptation_offsets(ticks, y, tails, spec, adapt)
         for q, j in zip(levels, cols, strict=True):
             for r in range(len(ticks)):
                 t = breach_time_s(qs[r, :, j] + off[r], spec.dt_s, float(y[r]))
@@ -254,14 +264,14 @@ def features(samples, j: int, knows: str = "observables", history=None) -> list[
     ``history``: ``error_history(samples)``, needed when ``knows`` is "history"."""
     s1 = MAX_CADENCE_HZ
     x = samples[: j + 1][::-1][::s1]  # rows j, j-1s, j-2s, ...
-    cte, he, ce, hee, v = (x[:, c] for c in range(5))
+    cte, he, ce, hee, v = (x[:, c] for c in range(len(COLS)))
     s = float(np.sign(cte[0])) or 1.0
     f = [abs(cte[0]), *(s * (cte[:3] - cte[1:4])), *(s * he[:3])]
     f += [*(s * (ce[:4] - cte[:4])), *(s * (hee[:3] - he[:3])), float(v[0])]
     if knows == "history":
         f += [s * float(v) for v in history[j]]
     elif knows == "error-parts":
-        f += [s * float(samples[j, c]) for c in range(5, 9)]
+        f += [s * float(v) for v in samples[j, len(COLS) : len(COLS) + len(PARTS)]]
     return f
 
 
@@ -287,14 +297,13 @@ def warning_timelines(free, scenarios, forecaster, policies, needed_s: float, t0
     through ``companion.policy.RequirementPolicy`` at 1 Hz from ``t0_s`` to its end (the
     warnings-only arm: warnings never act on the world), with the core's adaptation of the
     decision quantile when given. Warned: a cycle in WARNING or CRITICAL."""
-    from companion.adaptation import QuantileTracker
     from companion.decisions import Forecast, Metric, PolicyState, Requirement
     from companion.policy import RequirementPolicy
     from models.alarm_events import Timeline, intervals
 
     spec = forecaster.spec
     stride = round(spec.dt_s * MAX_CADENCE_HZ)
-    req, dt, h = Requirement.CTE, spec.dt_s, spec.horizon
+    req, dt = Requirement.CTE, spec.dt_s
     warned_states = (PolicyState.WARNING, PolicyState.CRITICAL)
     out = [[] for _ in policies]
     for samples, sc in zip((f[0] for f in free), scenarios, strict=True):
@@ -308,21 +317,13 @@ def warning_timelines(free, scenarios, forecaster, policies, needed_s: float, t0
         y = np.abs(samples[ticks, 0]) - 5.0
         for v, (cfg, adapt) in enumerate(policies):
             policy = RequirementPolicy(req, cfg, act=True)
-            jq = spec.quantiles.index(cfg.quantile)
-            tracker = None if adapt is None else QuantileTracker(h, dt, *adapt)
+            tails = qs[:, :, spec.quantiles.index(cfg.quantile)]
+            if adapt is not None:
+                tails = tails + adaptation_offsets(ticks, y, tails, spec, adapt)
             warned = []
             for r, tick in enumerate(ticks):
                 t_ns = int(round(tick / MAX_CADENCE_HZ * 1e9))
-                tail = qs[r, :, jq]
-                if tracker is not None:
-                    tracker.observe(t_ns, float(y[r]))
-                    tail = tracker.adapt(tail)
-                    tracker.issued(t_ns, tail)
-                hit = np.flatnonzero(tail >= 0.0)
-                f = Forecast(
-                    req, t_ns, dt, spec.quantiles, qs[r], cfg.quantile, tail, float(tail.max()),
-                    bool(hit.size), None if not hit.size else float((hit[0] + 1) * dt), 0,
-                )  # fmt: skip
+                f = Forecast.from_tail(req, t_ns, dt, spec.quantiles, qs[r], cfg.quantile, tails[r])
                 cte, est = float(samples[tick, 0]), float(samples[tick, 2])
                 m = Metric(req, cte, est, 5.0, float(y[r]))
                 decision, _, _ = policy.step(t_ns, f, m, None, needed_s)
@@ -421,6 +422,10 @@ def main(argv=None) -> int:
 
     t_start = time.time()
     say = (lambda *a: None) if args.quiet else (lambda *a: print(*a, file=sys.stderr, flush=True))
+
+    def say_row(*keys):
+        say(json.dumps({k: rows[-1][k] for k in keys}))
+
     levels = [float(x) for x in args.quantiles.split(",")]
     margins = [float(x) for x in args.margins.split(",")]
     cadences = [int(x) for x in args.cadences.split(",")]
@@ -455,8 +460,7 @@ def main(argv=None) -> int:
     rows = []
     stop = measured_model("ardupilot-plane", "manual")
     variants = [(None, cadences)] + [((args.adapt_quantile, *a), [1]) for a in adapts]
-    if "forecaster" not in gates:
-        variants = []
+    variants = variants if "forecaster" in gates else []
     for adapt, cads in variants:
         breach = forecaster_breach(free, scen, forecaster, levels, t0, adapt)
         for q, cad, m in itertools.product(levels, cads, margins):
@@ -478,20 +482,13 @@ def main(argv=None) -> int:
             rows.append(
                 evaluate_gate(gate, fire, free, scen, args.seed, t0, hours, args.workers, lowest)
             )
-            say(
-                json.dumps(
-                    {
-                        k: rows[-1][k]
-                        for k in (
-                            "quantile",
-                            "cadence_hz",
-                            "margin_s",
-                            "adapt",
-                            "share_prevented",
-                            "false_interventions",
-                        )
-                    }
-                )
+            say_row(
+                "quantile",
+                "cadence_hz",
+                "margin_s",
+                "adapt",
+                "share_prevented",
+                "false_interventions",
             )
     if "classifier" in gates:
         from sklearn.ensemble import HistGradientBoostingClassifier
@@ -513,14 +510,7 @@ def main(argv=None) -> int:
                         gate, fire, free, scen, args.seed, t0, hours, args.workers, lowest
                     )
                 )
-                say(
-                    json.dumps(
-                        {
-                            k: rows[-1][k]
-                            for k in ("knows", "p", "share_prevented", "false_interventions")
-                        }
-                    )
-                )
+                say_row("knows", "p", "share_prevented", "false_interventions")
     warning_rows = []
     if warning_variants:
         from models.alarm_events import alarm_event_metrics

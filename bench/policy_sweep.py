@@ -91,14 +91,9 @@ def _requantile(f, q: float):
     if f is None or abs(f.q - q) < 1e-12:
         return f
     qi = next(i for i, lv in enumerate(f.levels) if abs(lv - q) < 1e-9)
-    tail = f.quantiles[:, qi]
-    tail_max = float(tail.max())
-    hit = np.flatnonzero(tail >= 0.0)
-    ttb = float((hit[0] + 1) * f.dt_s) if hit.size else None
-    return Forecast(
-        f.requirement, f.t_ns, f.dt_s, f.levels, f.quantiles, q, tail, tail_max,
-        tail_max >= 0.0, ttb, f.latency_ns,
-    )  # fmt: skip
+    return Forecast.from_tail(
+        f.requirement, f.t_ns, f.dt_s, f.levels, f.quantiles, q, f.quantiles[:, qi], f.latency_ns
+    )
 
 
 def _with_level(f, q: float):

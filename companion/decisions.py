@@ -201,6 +201,32 @@ class Forecast:
     time_to_breach_s: float | None
     latency_ns: int
 
+    @classmethod
+    def from_tail(
+        cls,
+        requirement: Requirement,
+        t_ns: int,
+        dt_s: float,
+        levels: tuple[float, ...],
+        quantiles: np.ndarray,
+        q: float,
+        tail: np.ndarray,
+        latency_ns: int = 0,
+    ) -> Forecast:
+        """The Forecast whose decision column is ``tail`` (the model's column for ``q``, with
+        any adaptation added): ``tail_max``, ``predicted_violation`` and ``time_to_breach_s``
+        derived from it."""
+        # h is a handful of steps: a Python scan beats three numpy reductions here.
+        tail_list = tail.tolist()
+        tail_max = max(tail_list)
+        ttb = None
+        if tail_max >= 0.0:
+            ttb = next((i + 1) * dt_s for i, v in enumerate(tail_list) if v >= 0.0)
+        return cls(
+            requirement, t_ns, dt_s, levels, quantiles, q, tail, tail_max, tail_max >= 0.0, ttb,
+            latency_ns,
+        )  # fmt: skip
+
 
 @dataclass(frozen=True, slots=True)
 class RequirementDecision:

@@ -161,23 +161,5 @@ class RequirementSlot:
             return None, NoForecastReason.FORECASTER_ERROR
         tail = self.tracker.adapt(q[:, self.qi])
         self.tracker.issued(t, tail)
-        # h is a handful of steps: a Python scan beats three numpy reductions here.
-        tail_list = tail.tolist()
-        tail_max = max(tail_list)
-        ttb = None
-        if tail_max >= 0.0:
-            ttb = next((i + 1) * self.dt for i, v in enumerate(tail_list) if v >= 0.0)
-        fc = Forecast(
-            self.req,
-            t,
-            self.dt,
-            self.levels,
-            q,
-            self.q,
-            tail,
-            tail_max,
-            tail_max >= 0.0,
-            ttb,
-            latency,
-        )
+        fc = Forecast.from_tail(self.req, t, self.dt, self.levels, q, self.q, tail, latency)
         return fc, None
