@@ -37,6 +37,10 @@ operator saw them in the warnings-only arm (a WARNING or CRITICAL of a requireme
 warned, until its INFO clear or the run's end), per nominal taxi hour, the share followed by a
 violation within the forecast horizon, the median warning duration.
 
+Where the false alarms sit (``nominal.by_closest_approach``): the nominal runs grouped by
+their largest true |cte| without the monitor, with their cte warnings and action requests (in
+our world they all sit within 1.5 m of the limit: near misses, docs/ALARMS.md section 1).
+
 Uncertainty (additive ``*_ci95`` keys): Wilson score intervals for the prevented shares, exact
 (Garwood) Poisson intervals for the per-hour rates. The Poisson interval assumes independent
 events; ``scenarios_with_false_intervention`` shows whether they cluster in a few runs.
@@ -213,6 +217,48 @@ def prevention_summary(cases, min_forecastable_s: float) -> dict:
     }
 
 
+# Upper edges (m) of the nominal runs' closest approach to the cte limit: how near the limit the
+# runs came in which the monitor warned or acted (docs/ALARMS.md section 1).
+APPROACH_EDGES_M = (3.5, 4.0, 4.5, 4.8)
+
+
+def closest_approach_bands(nominal) -> list[dict]:
+    """The nominal runs grouped by their largest true |cte| without the monitor (``bands``:
+    below 3.5 m, 3.5-4, 4-4.5, 4.5-4.8, at or above 4.8): runs, taxi hours, runs with a cte
+    warning and the cte warnings (``warning_onsets``), runs with an action request and the
+    requests. Where a budget's false alarms sit: far inside the limit or at its edge."""
+    from bench.policy_sweep import warning_onsets
+
+    lows = (0.0, *APPROACH_EDGES_M)
+    highs = (*APPROACH_EDGES_M, math.inf)
+    out = [
+        {
+            "max_abs_cte_m": [lo, None if math.isinf(hi) else hi],
+            "runs": 0,
+            "taxi_hours": 0.0,
+            "runs_warned_cte": 0,
+            "cte_warnings": 0,
+            "runs_with_request": 0,
+            "requests": 0,
+        }
+        for lo, hi in zip(lows, highs, strict=True)
+    ]
+    for r in nominal:
+        band = out[sum(r.max_abs_cte_m >= e for e in APPROACH_EDGES_M)]
+        warns = warning_onsets(
+            [(a.t_s, a.kind, a.requirement) for a in r.alerts if a.requirement == "cte"]
+        )
+        band["runs"] += 1
+        band["taxi_hours"] += r.duration_s / 3600.0
+        band["runs_warned_cte"] += warns > 0
+        band["cte_warnings"] += warns
+        band["runs_with_request"] += bool(r.outcomes)
+        band["requests"] += len(r.outcomes)
+    for band in out:
+        band["taxi_hours"] = round(band["taxi_hours"], 3)
+    return out
+
+
 def summarize(rows, horizons: dict[str, float], min_forecastable_s: float) -> dict:
     """The headline numbers from simulated outcomes (pure: tests give hand-made ones).
 
@@ -262,6 +308,7 @@ def summarize(rows, horizons: dict[str, float], min_forecastable_s: float) -> di
         for o in r.outcomes:
             by_req[o.requirement.value] = by_req.get(o.requirement.value, 0) + 1
     out["nominal"]["false_interventions_by_requirement"] = by_req
+    out["nominal"]["by_closest_approach"] = closest_approach_bands(nominal)
     from models.alarm_events import alarm_event_metrics
 
     ev = alarm_event_metrics([timeline(off) for _s, off, _on in rows], horizons)

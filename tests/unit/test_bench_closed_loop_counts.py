@@ -108,3 +108,30 @@ def test_an_early_stop_is_prevented_but_not_within_10s():
     assert c["prevented"] == 1 and c["prevented_early"] == 1
     assert c["share_prevented"] == 1.0 and c["share_prevented_within_10s"] == 0.0
     assert math.isclose(c["median_lead_time_s"], 20.0)
+
+
+def test_nominal_runs_are_grouped_by_their_closest_approach_to_the_limit():
+    """Rule: ``nominal.by_closest_approach`` puts each nominal run in the band of its largest
+    true |cte| (lower edge inclusive), with its cte warning episodes and action requests;
+    violating runs are not in it."""
+    import dataclasses
+
+    def at(run, max_cte):
+        return dataclasses.replace(run, max_abs_cte_m=max_cte)
+
+    rows = [
+        (1, at(_run(360.0), 2.0), None),  # far inside: no alarm
+        (2, at(_run(360.0, None, [(10.0, W), (20.0, X), (40.0, W)]), 4.5), None),  # edge: 4.5
+        (3, at(_run(720.0, None, [(10.0, W), (12.0, C)], [12.0, 30.0]), 4.95), None),
+        (4, at(_run(120.0, 50.0, [(45.0, W)], [47.0]), 6.0), _On(None)),  # violates: left out
+    ]
+    bands = summarize(rows, {"cte": 5.0}, 10.0)["nominal"]["by_closest_approach"]
+    assert [b["max_abs_cte_m"] for b in bands] == [
+        [0.0, 3.5], [3.5, 4.0], [4.0, 4.5], [4.5, 4.8], [4.8, None]
+    ]  # fmt: skip
+    assert [b["runs"] for b in bands] == [1, 0, 0, 1, 1]
+    assert [b["taxi_hours"] for b in bands] == [0.1, 0.0, 0.0, 0.1, 0.2]
+    assert [b["cte_warnings"] for b in bands] == [0, 0, 0, 2, 1]
+    assert [b["runs_warned_cte"] for b in bands] == [0, 0, 0, 1, 1]
+    assert [b["requests"] for b in bands] == [0, 0, 0, 0, 2]
+    assert [b["runs_with_request"] for b in bands] == [0, 0, 0, 0, 1]
