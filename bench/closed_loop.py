@@ -223,17 +223,15 @@ APPROACH_EDGES_M = (3.5, 4.0, 4.5, 4.8)
 
 
 def closest_approach_bands(nominal) -> list[dict]:
-    """The nominal runs grouped by their largest true |cte| without the monitor (``bands``:
-    below 3.5 m, 3.5-4, 4-4.5, 4.5-4.8, at or above 4.8): runs, taxi hours, runs with a cte
-    warning and the cte warnings (``warning_onsets``), runs with an action request and the
-    requests. Where a budget's false alarms sit: far inside the limit or at its edge."""
+    """The nominal runs grouped by their largest true |cte| without the monitor (below 3.5 m,
+    3.5-4, 4-4.5, 4.5-4.8, at or above 4.8; None: no upper edge): runs, taxi hours, runs with
+    a cte warning and the cte warnings (``warning_onsets``), runs with an action request and
+    the requests. Where a budget's false alarms sit: far inside the limit or at its edge."""
     from bench.policy_sweep import warning_onsets
 
-    lows = (0.0, *APPROACH_EDGES_M)
-    highs = (*APPROACH_EDGES_M, math.inf)
     out = [
         {
-            "max_abs_cte_m": [lo, None if math.isinf(hi) else hi],
+            "max_abs_cte_m": [lo, hi],
             "runs": 0,
             "taxi_hours": 0.0,
             "runs_warned_cte": 0,
@@ -241,7 +239,7 @@ def closest_approach_bands(nominal) -> list[dict]:
             "runs_with_request": 0,
             "requests": 0,
         }
-        for lo, hi in zip(lows, highs, strict=True)
+        for lo, hi in zip((0.0, *APPROACH_EDGES_M), (*APPROACH_EDGES_M, None), strict=True)
     ]
     for r in nominal:
         band = out[sum(r.max_abs_cte_m >= e for e in APPROACH_EDGES_M)]
